@@ -1,0 +1,105 @@
+//! The command line (SPEC §6): clap structs holding raw values, validated into the
+//! library's types before any work starts. Nothing in the library imports this module.
+
+mod eval;
+mod slice;
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::error::{InputError, Result};
+use crate::tcf::{ControlSet, Tcf};
+use crate::texture::PatternParams;
+
+/// tcf: the texture control function of Papaioannou, Theoharis and Boehm (1998).
+///
+/// Control points placed on an object say how a procedural texture (sine, checker, marble,
+/// wood, stripes) behaves there; tcf interpolates them everywhere else, renders the result
+/// and fits control points to photographs of real stone.
+#[derive(Debug, Parser)]
+#[command(name = "tcf", version, about, long_about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Evaluate a control set at points read as CSV rows x,y,z; print x,y,z,v,r,g,b.
+    ///
+    /// v is the texture value in [0, 1] and r,g,b the sRGB-encoded colour in [0, 1], all
+    /// at full precision (shortest round-trip decimal). Any number of rows is streamed in
+    /// bounded memory. A bad row stops the run with exit status 2 and its line number;
+    /// rows before it have already been printed.
+    Eval(eval::EvalArgs),
+    /// Write a PNG of the TCF colour on a planar section x, y or z = constant.
+    ///
+    /// The quickest preview of a control set. The image's horizontal axis is the first
+    /// remaining world axis (increasing to the right), its vertical axis the second
+    /// (increasing upwards): for z = c that is x to the right and y up.
+    Slice(slice::SliceArgs),
+}
+
+/// The pattern settings a scene may change, as flags.
+#[derive(Debug, Clone, Args)]
+pub struct PatternArgs {
+    /// Octaves of turbulence (SPEC §4 uses 6).
+    #[arg(long, default_value_t = PatternParams::default().octaves)]
+    pub octaves: u32,
+    /// Share of each stripes period covered by the band, in (0, 1).
+    #[arg(long, default_value_t = PatternParams::default().stripe_duty)]
+    pub stripe_duty: f64,
+    /// Width of a stripes edge as a share of the period, in [0, 1).
+    #[arg(long, default_value_t = PatternParams::default().stripe_softness)]
+    pub stripe_softness: f64,
+}
+
+impl PatternArgs {
+    fn validate(&self) -> Result<PatternParams> {
+        let bad = |flag: &str, expected: &str, found: f64| {
+            InputError::new(
+                "command line",
+                flag,
+                format!("expected {expected}, found {found}"),
+            )
+        };
+        if self.octaves > 32 {
+            return Err(bad("--octaves", "at most 32", f64::from(self.octaves)).into());
+        }
+        if !(self.stripe_duty > 0.0 && self.stripe_duty < 1.0) {
+            return Err(bad("--stripe-duty", "a number in (0, 1)", self.stripe_duty).into());
+        }
+        if !(0.0..1.0).contains(&self.stripe_softness) {
+            return Err(bad(
+                "--stripe-softness",
+                "a number in [0, 1)",
+                self.stripe_softness,
+            )
+            .into());
+        }
+        Ok(PatternParams {
+            octaves: self.octaves,
+            stripe_duty: self.stripe_duty,
+            stripe_softness: self.stripe_softness,
+        })
+    }
+}
+
+/// Reads a control set and compiles it.
+fn load_tcf(path: &PathBuf, pattern: &PatternArgs) -> Result<(ControlSet, Tcf)> {
+    let params = pattern.validate()?;
+    let set = ControlSet::read(path)?;
+    let tcf = Tcf::new(&set, params);
+    Ok((set, tcf))
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Eval(args) => eval::run(&args),
+        Command::Slice(args) => slice::run(&args),
+    }
+}

@@ -1,0 +1,107 @@
+//! Colour encodings at the edges of the data flow.
+//!
+//! Files carry sRGB-encoded colours with channels in [0, 1] (or `"#rrggbb"`); everything
+//! inside tcf (interpolation, blending, shading) works in **linear** RGB. These are the IEC
+//! 61966-2-1 transfer functions, exact inverses of each other to rounding.
+
+/// A colour triple. Whether it is sRGB-encoded or linear is said by the name of whatever
+/// holds it; the functions below convert between the two.
+pub type Rgb = [f64; 3];
+
+/// Linear-segment threshold of the sRGB decoding curve (encoded value).
+const SRGB_DECODE_KNEE: f64 = 0.04045;
+/// Linear-segment threshold of the sRGB encoding curve (linear value).
+const SRGB_ENCODE_KNEE: f64 = 0.003_130_8;
+
+/// sRGB-encoded channel in [0, 1] → linear channel in [0, 1]. Values outside [0, 1] are
+/// clamped first, so the result is always finite and in range.
+pub fn srgb_to_linear(encoded: f64) -> f64 {
+    let c = encoded.clamp(0.0, 1.0);
+    if c <= SRGB_DECODE_KNEE {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Linear channel → sRGB-encoded channel in [0, 1], clamping the input to [0, 1] first.
+/// A NaN input (which tcf never produces) maps to 0.
+pub fn linear_to_srgb(linear: f64) -> f64 {
+    let c = if linear.is_nan() {
+        0.0
+    } else {
+        linear.clamp(0.0, 1.0)
+    };
+    if c <= SRGB_ENCODE_KNEE {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Converts an sRGB-encoded triple to linear RGB.
+pub fn rgb_srgb_to_linear(c: Rgb) -> Rgb {
+    c.map(srgb_to_linear)
+}
+
+/// Converts a linear RGB triple to sRGB encoding.
+pub fn rgb_linear_to_srgb(c: Rgb) -> Rgb {
+    c.map(linear_to_srgb)
+}
+
+/// Linear channel → 8-bit sRGB code value, rounded to nearest.
+pub fn linear_to_srgb8(linear: f64) -> u8 {
+    // The value is in [0, 255.5) after clamping, so the cast cannot wrap.
+    (linear_to_srgb(linear) * 255.0 + 0.5).floor().min(255.0) as u8
+}
+
+/// Parses `"#rrggbb"` (case-insensitive) into an sRGB-encoded triple in [0, 1].
+pub fn parse_hex(text: &str) -> Option<Rgb> {
+    let hex = text.strip_prefix('#')?;
+    if hex.len() != 6 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
+    }
+    let channel = |i: usize| {
+        u8::from_str_radix(&hex[i..i + 2], 16)
+            .ok()
+            .map(|v| f64::from(v) / 255.0)
+    };
+    Some([channel(0)?, channel(2)?, channel(4)?])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transfer_functions_invert_each_other() {
+        for i in 0..=1000 {
+            let x = f64::from(i) / 1000.0;
+            assert!(
+                (linear_to_srgb(srgb_to_linear(x)) - x).abs() < 1e-12,
+                "at {x}"
+            );
+        }
+    }
+
+    #[test]
+    fn known_values() {
+        // Mid-grey 0.5 encoded is 0.21404 linear (the standard's table value).
+        assert!((srgb_to_linear(0.5) - 0.214_041_140_482_232_5).abs() < 1e-12);
+        assert_eq!(srgb_to_linear(1.0), 1.0);
+        assert_eq!(srgb_to_linear(0.0), 0.0);
+        assert_eq!(linear_to_srgb8(1.0), 255);
+        assert_eq!(linear_to_srgb8(0.0), 0);
+        assert_eq!(linear_to_srgb8(f64::NAN), 0);
+    }
+
+    #[test]
+    fn hex_colours() {
+        assert_eq!(parse_hex("#ff0080"), Some([1.0, 0.0, 128.0 / 255.0]));
+        assert_eq!(parse_hex("#FFFFFF"), Some([1.0, 1.0, 1.0]));
+        assert_eq!(parse_hex("ff0080"), None);
+        assert_eq!(parse_hex("#ff008"), None);
+        assert_eq!(parse_hex("#gg0080"), None);
+        assert_eq!(parse_hex("#ff00800"), None);
+    }
+}

@@ -1,0 +1,46 @@
+//! Files at the boundary: every reader and writer of tcf lives here.
+
+pub mod points;
+
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+/// Writes `path` whole or not at all: the content goes to a temporary file in the same
+/// folder, which is renamed over `path` only once it is complete and flushed. An
+/// interrupted write leaves the old file (or none) in place.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<()> {
+    let write_error = |source| Error::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let file = tempfile::Builder::new()
+        .prefix(".tcf-")
+        .suffix(".partial")
+        .tempfile_in(dir)
+        .map_err(write_error)?;
+    let mut writer = BufWriter::new(file);
+    write(&mut writer).map_err(write_error)?;
+    let file = writer
+        .into_inner()
+        .map_err(|e| write_error(e.into_error()))?;
+    file.as_file().sync_all().map_err(write_error)?;
+    file.persist(path).map_err(|e| write_error(e.error))?;
+    Ok(())
+}
+
+/// Creates a folder (and its parents) for outputs.
+pub fn create_dir(path: &Path) -> Result<()> {
+    std::fs::create_dir_all(path).map_err(|source| Error::Write {
+        path: path.to_path_buf(),
+        source,
+    })
+}

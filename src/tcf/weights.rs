@@ -1,0 +1,283 @@
+//! The normalised basis weights of SPEC §3.1 and their gradient.
+//!
+//! `f_i = 1 / (1 + d_i^(2k))` with `d_i = |P − c_i| / ρ`, `w_i = f_i / Σ_j f_j`. Two
+//! evaluation paths give the same weights:
+//!
+//! * the **log path**, for any order: `ln f_i = −softplus(k · ln d_i²)` followed by a
+//!   max-shifted softmax. It cannot overflow, never forms 0/0 and always keeps the nearest
+//!   point (its shifted weight is exactly 1 before normalisation);
+//! * the **integer fast path**, for integer orders up to [`MAX_FAST_ORDER`]: `d²` raised
+//!   to the k-th power by repeated squaring, no logarithm or exponential. It is used only
+//!   while the largest `f_i` is at least [`FAST_PATH_MIN_F`], where every `f_i` it loses to
+//!   underflow has a relative weight below 1e-150 — far under f64 resolution — so it is
+//!   exactly as stable as the log path; otherwise the point falls back to the log path.
+//!
+//! Control points are held as a structure of arrays so the loops over them vectorise.
+
+use glam::DVec3;
+
+/// Largest integer order evaluated by repeated squaring.
+pub const MAX_FAST_ORDER: u32 = 128;
+
+/// The fast path is trusted while the nearest point's `f` is at least this: any `f_i`
+/// that then underflows (< 1e-308) has a relative weight below 1e-158.
+pub const FAST_PATH_MIN_F: f64 = 1e-150;
+
+/// Above this `q = d^(2k)`, `σ = q / (1 + q)` is 1 to f64 precision, so `σ / d²` is
+/// computed as `1 / d²` without forming `q / d²` (which could overflow).
+const SIGMOID_SATURATED_Q: f64 = 1e150;
+
+/// Per-thread working memory for weight evaluation: reused from point to point, so a batch
+/// allocates nothing per point.
+#[derive(Debug, Default, Clone)]
+pub struct WeightScratch {
+    /// Squared scaled distances `d_i²`.
+    pub(crate) d2: Vec<f64>,
+    /// Unnormalised (possibly rescaled) basis values; after normalisation the weights `w_i`.
+    pub(crate) f: Vec<f64>,
+    /// Work array for the integer power.
+    pub(crate) power_base: Vec<f64>,
+    /// Components of `w_i (∇ln f_i − Σ_j w_j ∇ln f_j)`, i.e. `∇w_i`, per axis.
+    pub(crate) grad: [Vec<f64>; 3],
+}
+
+impl WeightScratch {
+    fn resize(&mut self, n: usize) {
+        self.d2.resize(n, 0.0);
+        self.f.resize(n, 0.0);
+        for g in &mut self.grad {
+            g.resize(n, 0.0);
+        }
+    }
+
+    /// The normalised weights of the last evaluation.
+    pub fn weights(&self) -> &[f64] {
+        &self.f
+    }
+
+    /// The gradient of weight `i` of the last evaluation with gradient, per unit length.
+    pub fn weight_gradient(&self, i: usize) -> DVec3 {
+        DVec3::new(self.grad[0][i], self.grad[1][i], self.grad[2][i])
+    }
+}
+
+/// The positions, order and radius of a control set, laid out for the weight loops.
+#[derive(Debug, Clone)]
+pub struct WeightKernel {
+    order: f64,
+    integer_order: Option<u32>,
+    inv_radius2: f64,
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    zs: Vec<f64>,
+}
+
+/// `ln(1 + e^u)` without overflow; `softplus(−∞) = 0`, `softplus(+∞) = +∞`.
+#[inline]
+pub fn softplus(u: f64) -> f64 {
+    u.max(0.0) + (-u.abs()).exp().ln_1p()
+}
+
+/// `base[i]^k` into `result`, by binary exponentiation over whole slices (vectorises).
+fn integer_power(base: &mut [f64], result: &mut [f64], k: u32) {
+    match k {
+        1 => result.copy_from_slice(base),
+        2 => result
+            .iter_mut()
+            .zip(base.iter())
+            .for_each(|(r, b)| *r = b * b),
+        3 => result
+            .iter_mut()
+            .zip(base.iter())
+            .for_each(|(r, b)| *r = b * b * b),
+        4 => result
+            .iter_mut()
+            .zip(base.iter())
+            .for_each(|(r, b)| *r = (b * b) * (b * b)),
+        _ => {
+            result.fill(1.0);
+            let mut k = k;
+            loop {
+                if k & 1 == 1 {
+                    result
+                        .iter_mut()
+                        .zip(base.iter())
+                        .for_each(|(r, b)| *r *= b);
+                }
+                k >>= 1;
+                if k == 0 {
+                    break;
+                }
+                base.iter_mut().for_each(|b| *b *= *b);
+            }
+        }
+    }
+}
+
+impl WeightKernel {
+    /// Builds the kernel. `order` and `radius` must be finite and > 0 (the control-set
+    /// reader guarantees it).
+    pub fn new(positions: &[DVec3], order: f64, radius: f64) -> Self {
+        let integer_order =
+            (order.fract() == 0.0 && order >= 1.0 && order <= f64::from(MAX_FAST_ORDER))
+                .then_some(order as u32);
+        Self {
+            order,
+            integer_order,
+            inv_radius2: 1.0 / (radius * radius),
+            xs: positions.iter().map(|p| p.x).collect(),
+            ys: positions.iter().map(|p| p.y).collect(),
+            zs: positions.iter().map(|p| p.z).collect(),
+        }
+    }
+
+    /// Number of control points.
+    pub fn len(&self) -> usize {
+        self.xs.len()
+    }
+
+    /// Whether there are no control points (never true for a validated set).
+    pub fn is_empty(&self) -> bool {
+        self.xs.is_empty()
+    }
+
+    /// The order k.
+    pub fn order(&self) -> f64 {
+        self.order
+    }
+
+    /// Whether this order uses the integer fast path (when it is stable at a point).
+    pub fn has_fast_path(&self) -> bool {
+        self.integer_order.is_some()
+    }
+
+    fn squared_distances(&self, p: DVec3, d2: &mut [f64]) {
+        let s = self.inv_radius2;
+        for (((d, x), y), z) in d2.iter_mut().zip(&self.xs).zip(&self.ys).zip(&self.zs) {
+            let (dx, dy, dz) = (p.x - x, p.y - y, p.z - z);
+            *d = (dx * dx + dy * dy + dz * dz) * s;
+        }
+    }
+
+    /// Normalised weights at `p`, left in `scratch.weights()`.
+    pub fn evaluate(&self, p: DVec3, scratch: &mut WeightScratch) {
+        self.evaluate_impl(p, scratch, false, true);
+    }
+
+    /// Normalised weights at `p` and their gradients (per unit length, world frame).
+    pub fn evaluate_with_gradient(&self, p: DVec3, scratch: &mut WeightScratch) {
+        self.evaluate_impl(p, scratch, true, true);
+    }
+
+    /// As [`Self::evaluate_with_gradient`], choosing the path: `allow_fast = false` forces
+    /// the log path (for tests comparing the two).
+    pub fn evaluate_impl(
+        &self,
+        p: DVec3,
+        scratch: &mut WeightScratch,
+        with_gradient: bool,
+        allow_fast: bool,
+    ) {
+        let n = self.len();
+        scratch.resize(n);
+        self.squared_distances(p, &mut scratch.d2);
+        let fast = allow_fast
+            && self
+                .integer_order
+                .is_some_and(|k| self.fast_path(scratch, k, with_gradient));
+        if !fast {
+            self.log_path(scratch, with_gradient);
+        }
+        // Normalise. The sum is ≥ the largest f, which is ≥ FAST_PATH_MIN_F (fast path) or
+        // exactly 1 (log path), so the division is safe.
+        let sum: f64 = scratch.f.iter().sum();
+        let inv_sum = 1.0 / sum;
+        scratch.f.iter_mut().for_each(|f| *f *= inv_sum);
+        if with_gradient {
+            self.finish_gradient(p, scratch);
+        }
+    }
+
+    /// Integer-order path; returns false (leaving scratch to be overwritten) when the
+    /// nearest point's `f` is below [`FAST_PATH_MIN_F`].
+    fn fast_path(&self, scratch: &mut WeightScratch, k: u32, with_gradient: bool) -> bool {
+        let WeightScratch {
+            d2,
+            f,
+            power_base,
+            grad,
+            ..
+        } = scratch;
+        power_base.clear();
+        power_base.extend_from_slice(d2);
+        // f temporarily holds q = d^(2k).
+        integer_power(power_base, f, k);
+        if with_gradient {
+            // σ/d² = (q/d²)/(1+q), saturating to 1/d² for huge q; 0 at d = 0 (it multiplies
+            // P − c_i = 0 there).
+            for ((g, &q), &d2) in grad[0].iter_mut().zip(f.iter()).zip(d2.iter()) {
+                *g = if d2 == 0.0 {
+                    0.0
+                } else if q < SIGMOID_SATURATED_Q {
+                    (q / d2) / (1.0 + q)
+                } else {
+                    1.0 / d2
+                };
+            }
+        }
+        let mut f_max = 0.0f64;
+        for q in f.iter_mut() {
+            *q = 1.0 / (1.0 + *q);
+            f_max = f_max.max(*q);
+        }
+        f_max >= FAST_PATH_MIN_F
+    }
+
+    /// Log-space path for any order.
+    fn log_path(&self, scratch: &mut WeightScratch, with_gradient: bool) {
+        let k = self.order;
+        let WeightScratch { d2, f, grad, .. } = scratch;
+        let mut max_ln_f = f64::NEG_INFINITY;
+        for ((lf, &d2), g) in f.iter_mut().zip(d2.iter()).zip(grad[0].iter_mut()) {
+            let ln_d2 = d2.ln();
+            let u = k * ln_d2; // = 2k ln d; −∞ at d = 0
+            *lf = -softplus(u);
+            max_ln_f = max_ln_f.max(*lf);
+            if with_gradient {
+                // σ(u)/d² = exp(ln σ(u) − ln d²), ln σ(u) = −softplus(−u); 0 at d = 0.
+                *g = if d2 == 0.0 {
+                    0.0
+                } else {
+                    (-softplus(-u) - ln_d2).exp()
+                };
+            }
+        }
+        f.iter_mut().for_each(|lf| *lf = (*lf - max_ln_f).exp());
+    }
+
+    /// From `w_i` (in `f`) and `σ_i/d_i²` (in `grad[0]`), the weight gradients
+    /// `∇w_i = w_i (a_i − ā)`, with `a_i = ∇ln f_i = −2k (σ_i/d_i²) (P − c_i)/ρ²`.
+    fn finish_gradient(&self, p: DVec3, scratch: &mut WeightScratch) {
+        let c = -2.0 * self.order * self.inv_radius2;
+        let WeightScratch { f, grad, .. } = scratch;
+        let [gx, gy, gz] = grad;
+        let mut mean = DVec3::ZERO;
+        for i in 0..f.len() {
+            let s = c * gx[i];
+            let a = DVec3::new(
+                s * (p.x - self.xs[i]),
+                s * (p.y - self.ys[i]),
+                s * (p.z - self.zs[i]),
+            );
+            gx[i] = a.x;
+            gy[i] = a.y;
+            gz[i] = a.z;
+            mean += a * f[i];
+        }
+        for i in 0..f.len() {
+            gx[i] = f[i] * (gx[i] - mean.x);
+            gy[i] = f[i] * (gy[i] - mean.y);
+            gz[i] = f[i] * (gz[i] - mean.z);
+        }
+    }
+}
