@@ -4,7 +4,7 @@
 mod eval;
 mod slice;
 
-use std::path::PathBuf;
+use std::path::Path;
 
 use clap::{Args, Parser, Subcommand};
 
@@ -89,7 +89,7 @@ impl PatternArgs {
 }
 
 /// Reads a control set and compiles it.
-fn load_tcf(path: &PathBuf, pattern: &PatternArgs) -> Result<(ControlSet, Tcf)> {
+fn load_tcf(path: &Path, pattern: &PatternArgs) -> Result<(ControlSet, Tcf)> {
     let params = pattern.validate()?;
     let set = ControlSet::read(path)?;
     let tcf = Tcf::new(&set, params);

@@ -22,9 +22,15 @@ pub fn write_atomically(
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let file = tempfile::Builder::new()
-        .prefix(".tcf-")
-        .suffix(".partial")
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".tcf-").suffix(".partial");
+    // A finished output is an ordinary file (0666 less the umask), not a private temporary.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let file = builder
         .tempfile_in(dir)
         .map_err(write_error)?;
     let mut writer = BufWriter::new(file);

@@ -281,3 +281,158 @@ impl WeightKernel {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn weights(kernel: &WeightKernel, p: DVec3, fast: bool) -> Vec<f64> {
+        let mut s = WeightScratch::default();
+        kernel.evaluate_impl(p, &mut s, false, fast);
+        s.weights().to_vec()
+    }
+
+    #[test]
+    fn hand_values() {
+        // 1D points 0 and 2, k = 1: at P = 0, f = (1, 1/5), w = (5/6, 1/6); at P = 1, ½ each.
+        let kernel = WeightKernel::new(&[DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0)], 1.0, 1.0);
+        for fast in [true, false] {
+            let w = weights(&kernel, DVec3::ZERO, fast);
+            assert!(
+                (w[0] - 5.0 / 6.0).abs() < 1e-15 && (w[1] - 1.0 / 6.0).abs() < 1e-15,
+                "{w:?}"
+            );
+            let w = weights(&kernel, DVec3::X, fast);
+            assert!((w[0] - 0.5).abs() < 1e-15 && (w[1] - 0.5).abs() < 1e-15);
+        }
+        // Radius 2 halves every distance: at P = 0, d₁ = 1, f = (1, ½), w = (⅔, ⅓).
+        let kernel = WeightKernel::new(&[DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0)], 1.0, 2.0);
+        let w = weights(&kernel, DVec3::ZERO, true);
+        assert!((w[0] - 2.0 / 3.0).abs() < 1e-15, "{w:?}");
+        // Order 1.5 (log path only): d = 2 → f = 1/(1 + 2³) = 1/9.
+        let kernel = WeightKernel::new(&[DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0)], 1.5, 1.0);
+        assert!(!kernel.has_fast_path());
+        let w = weights(&kernel, DVec3::ZERO, true);
+        assert!((w[0] - 0.9).abs() < 1e-15, "{w:?}");
+    }
+
+    #[test]
+    fn fast_path_agrees_with_log_path() {
+        let positions: Vec<DVec3> = (0..37)
+            .map(|i| {
+                let t = f64::from(i);
+                DVec3::new((t * 1.3).sin() * 5.0, (t * 0.7).cos() * 3.0, t * 0.1)
+            })
+            .collect();
+        for k in [1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 16.0, 100.0] {
+            let kernel = WeightKernel::new(&positions, k, 1.5);
+            for j in 0..50 {
+                let t = f64::from(j);
+                let p = DVec3::new(t * 0.31 - 8.0, (t * 0.9).sin() * 4.0, 1.0 + t * 0.05);
+                let (a, b) = (weights(&kernel, p, true), weights(&kernel, p, false));
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-13, "k = {k} at {p}: {x} vs {y}");
+                }
+                let mut sa = WeightScratch::default();
+                let mut sb = WeightScratch::default();
+                kernel.evaluate_impl(p, &mut sa, true, true);
+                kernel.evaluate_impl(p, &mut sb, true, false);
+                for i in 0..positions.len() {
+                    let (ga, gb) = (sa.weight_gradient(i), sb.weight_gradient(i));
+                    assert!(
+                        (ga - gb).length() <= 1e-11 * (1.0 + gb.length()),
+                        "k = {k}: {ga} vs {gb}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn gradient_matches_central_differences() {
+        let positions = [
+            DVec3::new(-3.0, 0.0, 0.0),
+            DVec3::new(-1.0, 0.5, 0.0),
+            DVec3::new(1.5, 0.0, 1.0),
+            DVec3::new(2.0, -1.0, 0.0),
+        ];
+        for k in [0.6, 1.0, 2.0, 3.5] {
+            let kernel = WeightKernel::new(&positions, k, 1.3);
+            let mut s = WeightScratch::default();
+            let p = DVec3::new(0.3, 0.2, -0.4);
+            kernel.evaluate_with_gradient(p, &mut s);
+            let h = 1e-6;
+            for i in 0..positions.len() {
+                let g = s.weight_gradient(i);
+                for axis in 0..3 {
+                    let e = DVec3::AXES[axis] * h;
+                    let fd = (weights(&kernel, p + e, true)[i] - weights(&kernel, p - e, true)[i])
+                        / (2.0 * h);
+                    assert!(
+                        (fd - g[axis]).abs() < 1e-8,
+                        "k {k} i {i} axis {axis}: {fd} vs {}",
+                        g[axis]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn huge_orders_and_distances() {
+        // Two points 1e12 away (k = 100): d^(2k) = 1e2400 overflows any direct formula.
+        let positions = [DVec3::ZERO, DVec3::new(1.0, 0.0, 0.0)];
+        for k in [0.1, 1.0, 2.0, 50.0, 100.0] {
+            let kernel = WeightKernel::new(&positions, k, 1.0);
+            for p in [
+                DVec3::new(1e12, 0.0, 0.0),
+                DVec3::new(-1e12, 3.0, 0.0),
+                DVec3::new(0.0, 0.0, 1e12),
+            ] {
+                let mut s = WeightScratch::default();
+                kernel.evaluate_with_gradient(p, &mut s);
+                let w = s.weights();
+                assert!(
+                    w.iter().all(|w| w.is_finite() && (0.0..=1.0).contains(w)),
+                    "k {k} {p}: {w:?}"
+                );
+                assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+                assert!((0..2).all(|i| s.weight_gradient(i).is_finite()));
+            }
+            // The nearer point wins at large k, and is never lost.
+            let w = weights(&kernel, DVec3::new(-1e12, 0.0, 0.0), true);
+            assert!(w[0] >= 0.5, "k {k}: {w:?}");
+        }
+        // k = 100: at distance 1e6, 1e6 + 1 the ratio is (1 + 1e-6)^(−200) ≈ 1 − 2e-4.
+        let kernel = WeightKernel::new(&positions, 100.0, 1.0);
+        let w = weights(&kernel, DVec3::new(-1e6, 0.0, 0.0), true);
+        let expected = 1.0 / (1.0 + (1.0 + 1e-6f64).powi(-200));
+        assert!((w[0] - expected).abs() < 1e-12, "{w:?} vs {expected}");
+    }
+
+    #[test]
+    fn coincident_points_and_points_on_control_points() {
+        let positions = [DVec3::ONE, DVec3::ONE, DVec3::new(3.0, 1.0, 1.0)];
+        for k in [0.1, 0.5, 1.0, 2.0, 100.0] {
+            let kernel = WeightKernel::new(&positions, k, 1.0);
+            let mut s = WeightScratch::default();
+            kernel.evaluate_with_gradient(DVec3::ONE, &mut s);
+            let w = s.weights().to_vec();
+            assert!((w[0] - w[1]).abs() < 1e-15 && w[0] > w[2], "k {k}: {w:?}");
+            assert!((0..3).all(|i| s.weight_gradient(i).is_finite()), "k {k}");
+            // A hair away from the point: still finite (k < ½ has a cusp there).
+            kernel.evaluate_with_gradient(DVec3::ONE + DVec3::splat(1e-300), &mut s);
+            assert!(s.weights().iter().all(|w| w.is_finite()));
+            assert!((0..3).all(|i| s.weight_gradient(i).is_finite()), "k {k}");
+        }
+    }
+
+    #[test]
+    fn softplus_limits() {
+        assert_eq!(softplus(f64::NEG_INFINITY), 0.0);
+        assert_eq!(softplus(f64::INFINITY), f64::INFINITY);
+        assert!((softplus(0.0) - 2f64.ln()).abs() < 1e-16);
+        assert_eq!(softplus(800.0), 800.0);
+        assert!(softplus(-800.0) >= 0.0);
+    }
+}

@@ -248,6 +248,7 @@ pub fn sample(kind: TextureKind, p: DVec3, tau: f64, params: &PatternParams) -> 
 }
 
 #[cfg(test)]
+#[allow(clippy::approx_constant)] // 3.14 is the published reference input, not π
 mod tests {
     use super::*;
 

@@ -229,6 +229,7 @@ pub fn turbulence_with_gradient(q: DVec3, octaves: u32) -> (f64, DVec3) {
 }
 
 #[cfg(test)]
+#[allow(clippy::approx_constant)] // 3.14 is the published reference input, not π
 mod tests {
     use super::*;
 

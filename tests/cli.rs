@@ -1,0 +1,237 @@
+//! The command line from outside: `tcf eval` and `tcf slice` as a user runs them.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+const TCF: &str = env!("CARGO_BIN_EXE_tcf");
+
+fn examples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/examples")
+}
+
+fn run(args: &[&str], stdin: Option<&str>) -> Output {
+    let mut child = Command::new(TCF)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("tcf runs");
+    if let Some(text) = stdin {
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(text.as_bytes())
+            .unwrap();
+    } else {
+        drop(child.stdin.take());
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+const SINE: &str = r#"{"control_points": [{"position": [0, 0, 0], "texture": "sine", "colour1": [0, 0, 0], "colour2": [1, 1, 1]}]}"#;
+
+#[test]
+fn eval_prints_full_precision_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let controls = write(dir.path(), "c.json", SINE);
+    let points = write(dir.path(), "p.csv", "x,y,z\n0.25,0,0\n0.1,2,3\n");
+    let out = run(
+        &[
+            "eval",
+            "--controls",
+            controls.to_str().unwrap(),
+            "--points",
+            points.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "x,y,z,v,r,g,b");
+    assert_eq!(lines.len(), 3);
+    let row: Vec<f64> = lines[2].split(',').map(|f| f.parse().unwrap()).collect();
+    let v = 0.5 * (1.0 + (std::f64::consts::TAU * 0.1f64).sin());
+    assert_eq!(row[..4], [0.1, 2.0, 3.0, v]);
+    // Black to white in linear light: the sRGB encoding of v.
+    assert!((row[4] - tcf::colour::linear_to_srgb(v)).abs() < 1e-15);
+    assert!(lines[1].starts_with("0.25,0,0,1,"));
+}
+
+#[test]
+fn eval_streams_standard_input_and_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let controls = write(
+        dir.path(),
+        "c.json",
+        r#"{"order": 1, "control_points": [{"position": [0, 0, 0]}, {"position": [2, 0, 0]}]}"#,
+    );
+    let out = run(
+        &[
+            "eval",
+            "--controls",
+            controls.to_str().unwrap(),
+            "--points",
+            "-",
+            "--weights",
+        ],
+        Some("0,0,0\n1,0,0\n"),
+    );
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "x,y,z,v,r,g,b,w0,w1");
+    let w: Vec<f64> = lines[1]
+        .split(',')
+        .skip(7)
+        .map(|f| f.parse().unwrap())
+        .collect();
+    assert!(
+        (w[0] - 5.0 / 6.0).abs() < 1e-15 && (w[1] - 1.0 / 6.0).abs() < 1e-15,
+        "{w:?}"
+    );
+}
+
+#[test]
+fn eval_reports_bad_rows_by_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let controls = write(dir.path(), "c.json", SINE);
+    let out = run(
+        &[
+            "eval",
+            "--controls",
+            controls.to_str().unwrap(),
+            "--points",
+            "-",
+        ],
+        Some("1,2,3\n\n4,5\n"),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("-: line 3: expected 3 comma-separated numbers"),
+        "{err}"
+    );
+}
+
+#[test]
+fn bad_control_sets_exit_2_naming_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let controls = write(
+        dir.path(),
+        "bad.json",
+        r#"{"control_points": [{"position": [0, 0, 0], "scale": [1, -1, 1]}]}"#,
+    );
+    let out = run(
+        &[
+            "eval",
+            "--controls",
+            controls.to_str().unwrap(),
+            "--points",
+            "-",
+        ],
+        Some("0,0,0\n"),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains(
+            "bad.json: control_points[0].scale[1]: expected a finite number > 0, found -1"
+        ),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+    let missing = dir.path().join("missing.json");
+    let out = run(
+        &[
+            "eval",
+            "--controls",
+            missing.to_str().unwrap(),
+            "--points",
+            "-",
+        ],
+        Some(""),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8(out.stderr)
+            .unwrap()
+            .contains("missing.json: cannot read")
+    );
+}
+
+#[test]
+fn usage_errors_exit_2_and_help_explains() {
+    let out = run(&["eval"], None);
+    assert_eq!(out.status.code(), Some(2));
+    let out = run(&["--help"], None);
+    assert!(out.status.success());
+    let help = String::from_utf8(out.stdout).unwrap();
+    assert!(help.contains("eval") && help.contains("slice"));
+    let out = run(&["eval", "--help"], None);
+    assert!(
+        String::from_utf8(out.stdout)
+            .unwrap()
+            .contains("full precision")
+    );
+}
+
+#[test]
+fn slice_writes_a_png_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("fig6.png");
+    let controls = examples().join("fig6-sine.json");
+    let out = run(
+        &[
+            "slice",
+            "--controls",
+            controls.to_str().unwrap(),
+            "--at",
+            "2",
+            "--size",
+            "64",
+            "-o",
+            png.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (64, 64));
+    // A sine pattern spans dark and light.
+    let lum: Vec<u8> = img.pixels().map(|p| p[0]).collect();
+    assert!(lum.iter().any(|&l| l < 30) && lum.iter().any(|&l| l > 225));
+    // Only the PNG is left in the folder: no temporary file.
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    let out = run(
+        &[
+            "slice",
+            "--controls",
+            controls.to_str().unwrap(),
+            "--extent",
+            "3,1",
+            "-o",
+            png.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8(out.stderr).unwrap().contains("--extent"));
+}

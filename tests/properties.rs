@@ -1,0 +1,202 @@
+//! Property tests of the TCF over random control sets and points (issue: weights lie in
+//! [0, 1] and sum to 1, outputs are finite, colours stay in the control colours' range,
+//! far points see the plain average, analytic gradients agree with central differences).
+
+use glam::DVec3;
+use proptest::prelude::*;
+use tcf::colour::srgb_to_linear;
+use tcf::tcf::{ControlPoint, Scratch};
+use tcf::texture::TextureKind;
+
+use crate::common::{central_gradient, compile, point, set};
+
+fn coordinate() -> impl Strategy<Value = f64> {
+    -5.0f64..5.0
+}
+
+fn control_point(texture: TextureKind) -> impl Strategy<Value = ControlPoint> {
+    (
+        [coordinate(), coordinate(), coordinate()],
+        [0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0],
+        [0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0],
+        0.0f64..0.6,
+        [0.3f64..3.0, 0.3f64..3.0, 0.3f64..3.0],
+        [-400.0f64..400.0, -400.0f64..400.0, -400.0f64..400.0],
+        [-2.0f64..2.0, -2.0f64..2.0, -2.0f64..2.0],
+    )
+        .prop_map(
+            move |(position, colour1, colour2, turbulence, scale, rotation, offset)| ControlPoint {
+                colour1,
+                colour2,
+                turbulence,
+                scale,
+                rotation,
+                offset,
+                ..point(position, texture)
+            },
+        )
+}
+
+fn texture() -> impl Strategy<Value = TextureKind> {
+    prop::sample::select(TextureKind::ALL.to_vec())
+}
+
+fn control_points() -> impl Strategy<Value = Vec<ControlPoint>> {
+    (texture(), 1usize..8).prop_flat_map(|(t, n)| prop::collection::vec(control_point(t), n))
+}
+
+fn order() -> impl Strategy<Value = f64> {
+    prop_oneof![Just(1.0), Just(2.0), Just(3.0), 0.3f64..6.0]
+}
+
+fn point3() -> impl Strategy<Value = DVec3> {
+    [-8.0f64..8.0, -8.0f64..8.0, -8.0f64..8.0].prop_map(DVec3::from_array)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    #[test]
+    fn weights_are_a_partition_of_unity(points in control_points(), k in order(), p in point3()) {
+        let tcf = compile(&set(points, k, 1.0));
+        let mut s = Scratch::default();
+        let w = tcf.weights(p, &mut s);
+        prop_assert!(w.iter().all(|w| (0.0..=1.0).contains(w)));
+        prop_assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn colours_stay_within_the_control_colours(points in control_points(), k in order(), p in point3()) {
+        let tcf = compile(&set(points.clone(), k, 1.0));
+        let e = tcf.evaluate(p, &mut Scratch::default());
+        prop_assert!((0.0..=1.0).contains(&e.value));
+        for c in 0..3 {
+            let channel = |cp: &ControlPoint| [srgb_to_linear(cp.colour1[c]), srgb_to_linear(cp.colour2[c])];
+            let lo = points.iter().flat_map(channel).fold(f64::INFINITY, f64::min);
+            let hi = points.iter().flat_map(channel).fold(f64::NEG_INFINITY, f64::max);
+            prop_assert!(e.colour[c].is_finite());
+            prop_assert!(e.colour[c] >= lo - 1e-12 && e.colour[c] <= hi + 1e-12, "{} not in [{lo}, {hi}]", e.colour[c]);
+        }
+    }
+
+    #[test]
+    fn far_points_see_the_plain_average(points in control_points(), k in order(), direction in point3()) {
+        prop_assume!(direction.length() > 0.1);
+        let tcf = compile(&set(points.clone(), k, 1.0));
+        let p = direction.normalize() * 1e7;
+        let a = tcf.attributes(p, &mut Scratch::default());
+        let n = points.len() as f64;
+        let mean = |f: &dyn Fn(&ControlPoint) -> f64| points.iter().map(f).sum::<f64>() / n;
+        // Relative differences of the distances are ~1e-6 there, so weights are equal to ~k·1e-6.
+        let tol = 2e-5 * k;
+        prop_assert!((a.turbulence() - mean(&|c| c.turbulence)).abs() <= tol * 1.0);
+        let frame = a.frame();
+        for c in 0..3 {
+            prop_assert!((frame.scale[c] - mean(&|cp| cp.scale[c])).abs() <= tol * 3.0);
+            prop_assert!((frame.rotation[c] - mean(&|cp| cp.rotation[c].to_radians())).abs() <= tol * 7.0);
+            prop_assert!((frame.offset[c] - mean(&|cp| cp.offset[c])).abs() <= tol * 2.0);
+        }
+    }
+
+    #[test]
+    fn gradients_agree_with_central_differences(points in control_points(), k in order(), p in point3()) {
+        let tcf = compile(&set(points, k, 1.5));
+        let mut s = Scratch::default();
+        let e = tcf.evaluate_with_gradient(p, &mut s);
+        prop_assert!(e.value_gradient.is_finite() && e.phase_gradient.is_finite());
+        let h = 1e-6;
+        if let Some(phi) = e.phase {
+            prop_assert!(phi.is_finite());
+            let phase = |q: DVec3| tcf.evaluate_with_gradient(q, &mut Scratch::default()).phase.unwrap();
+            let fd = central_gradient(phase, p, h);
+            // Turbulence has kinks (|noise| = 0) and wood a cone apex: check with a finer
+            // step before calling a mismatch.
+            let err = (fd - e.phase_gradient).length();
+            let scale = 1.0 + e.phase_gradient.length();
+            if err > 1e-5 * scale {
+                let fine = central_gradient(phase, p, 1e-8);
+                let kink = (fine - fd).length() > 1e-3 * scale;
+                prop_assert!(kink, "∇φ {} vs differences {fd}", e.phase_gradient);
+            }
+        }
+        let textures = tcf.textures();
+        if textures == [TextureKind::Sine] || textures == [TextureKind::Marble] {
+            let value = |q: DVec3| tcf.evaluate(q, &mut Scratch::default()).value;
+            let fd = central_gradient(value, p, h);
+            let err = (fd - e.value_gradient).length();
+            let fine = central_gradient(value, p, 1e-8);
+            prop_assert!(err < 1e-5 * (1.0 + fd.length()) || (fine - fd).length() > 1e-3, "∇v {} vs {fd}", e.value_gradient);
+        }
+    }
+
+    #[test]
+    fn batch_equals_one_by_one(points in control_points(), k in order(), ps in prop::collection::vec(point3(), 1..50)) {
+        let tcf = compile(&set(points, k, 1.0));
+        let mut out = vec![tcf.evaluate(DVec3::ZERO, &mut Scratch::default()); ps.len()];
+        tcf.evaluate_batch(&ps, &mut out);
+        let mut s = Scratch::default();
+        for (p, o) in ps.iter().zip(&out) {
+            prop_assert_eq!(*o, tcf.evaluate(*p, &mut s));
+        }
+    }
+}
+
+#[test]
+fn mixed_textures_blend_by_summed_weights() {
+    // A sine point and a checker point; at the midpoint each id carries weight ½.
+    let tcf = compile(&set(
+        vec![
+            point([-1.0, 0.0, 0.0], TextureKind::Sine),
+            point([1.0, 0.0, 0.0], TextureKind::Checker),
+        ],
+        2.0,
+        1.0,
+    ));
+    let p = DVec3::new(0.0, 0.1, 0.1);
+    let v = tcf.evaluate(p, &mut Scratch::default()).value;
+    let sine = 0.5 * (1.0 + (std::f64::consts::TAU * p.x).sin());
+    let checker = 0.0; // ⌊0⌋ + ⌊0.2⌋ + ⌊0.2⌋ = 0
+    assert!((v - 0.5 * (sine + checker)).abs() < 1e-15, "{v}");
+    // The phase is the sine's alone (checker has none), with a finite gradient.
+    let e = tcf.evaluate_with_gradient(p, &mut Scratch::default());
+    assert_eq!(e.phase, Some(p.x));
+    let fd = central_gradient(
+        |q| {
+            tcf.evaluate_with_gradient(q, &mut Scratch::default())
+                .phase
+                .unwrap()
+        },
+        p,
+        1e-6,
+    );
+    assert!(
+        (fd - e.phase_gradient).length() < 1e-7,
+        "{} vs {fd}",
+        e.phase_gradient
+    );
+}
+
+#[test]
+fn a_single_sine_point_is_the_plain_pattern() {
+    // One control point: weights are 1 everywhere, so P′ = S⁻¹Rᵀ(P − T) exactly.
+    let mut cp = point([0.0, 0.0, 0.0], TextureKind::Sine);
+    cp.rotation = [0.0, 0.0, 90.0];
+    cp.scale = [0.5, 1.0, 1.0];
+    let tcf = compile(&set(vec![cp], 2.0, 1.0));
+    // Rᵀ takes (0, y, 0) to (y, 0, 0); scale 0.5 doubles it: v = (1 + sin(2π·2y))/2.
+    for y in [0.0, 0.1, 0.125, 0.3] {
+        let e = tcf.evaluate_with_gradient(DVec3::new(0.0, y, 0.0), &mut Scratch::default());
+        let expected = 0.5 * (1.0 + (std::f64::consts::TAU * 2.0 * y).sin());
+        assert!(
+            (e.value - expected).abs() < 1e-14,
+            "y = {y}: {} vs {expected}",
+            e.value
+        );
+        assert!((e.phase.unwrap() - 2.0 * y).abs() < 1e-14);
+        assert!(
+            (e.phase_gradient - DVec3::new(0.0, 2.0, 0.0)).length() < 1e-14,
+            "{}",
+            e.phase_gradient
+        );
+    }
+}

@@ -1,0 +1,7 @@
+//! Integration tests, built as one binary.
+
+mod cli;
+mod common;
+mod hard_cases;
+mod properties;
+mod reference;
