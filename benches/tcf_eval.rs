@@ -1,16 +1,18 @@
 //! Throughput of the texture control function.
 //!
-//! * `pairs/N`: the full TCF (weights, all 16 attributes, texture space and the sine
-//!   pattern) over 1e6 points with N control points, k = 2 (the integer fast path) and
-//!   k = 2.5 (the log path). Criterion's element count is points × control points, so its
-//!   "elem/s" is pair-evaluations per second.
+//! * `pairs/kK/N`: weights plus all 16 attributes (SPEC §3.1–3.2) over 1e6 points with N
+//!   control points, k = 2 (the integer fast path) and k = 2.5 (the log path), in parallel.
+//!   Criterion's element count is points × control points, so its "elem/s" is
+//!   pair-evaluations per second.
+//! * `full/N`: the whole TCF (attributes, texture space, the sine pattern, colour), k = 2.
 //! * `marble`: full marble colours (16 control points, turbulence, six octaves) per second.
 //!
 //! Run with `cargo bench --bench tcf_eval`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use glam::DVec3;
-use tcf::tcf::{ControlPoint, ControlSet, Evaluation, Tcf};
+use rayon::prelude::*;
+use tcf::tcf::{ControlPoint, ControlSet, Evaluation, Scratch, Tcf};
 use tcf::texture::{PatternParams, TextureKind};
 
 fn control_set(n: usize, order: f64, texture: TextureKind, turbulence: f64) -> ControlSet {
@@ -75,9 +77,31 @@ fn bench(c: &mut Criterion) {
             );
             group.throughput(Throughput::Elements((pts.len() * n) as u64));
             group.bench_with_input(BenchmarkId::new(format!("k{order}"), n), &n, |b, _| {
-                b.iter(|| tcf.evaluate_batch(&pts, &mut out))
+                b.iter(|| {
+                    pts.par_chunks(512)
+                        .map_init(Scratch::default, |s, chunk| {
+                            chunk
+                                .iter()
+                                .map(|p| tcf.attributes(*p, s).turbulence())
+                                .sum::<f64>()
+                        })
+                        .sum::<f64>()
+                })
             });
         }
+    }
+    group.finish();
+    let mut group = c.benchmark_group("full");
+    group.sample_size(10);
+    for n in [4usize, 16, 64, 256] {
+        let tcf = Tcf::new(
+            &control_set(n, 2.0, TextureKind::Sine, 0.0),
+            PatternParams::default(),
+        );
+        group.throughput(Throughput::Elements((pts.len() * n) as u64));
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| tcf.evaluate_batch(&pts, &mut out))
+        });
     }
     group.finish();
     let mut group = c.benchmark_group("marble");

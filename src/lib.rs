@@ -19,7 +19,8 @@
 //! Conventions (SPEC §1): lengths in the mesh's units, angles in degrees in files and
 //! radians inside, colours sRGB in files and linear inside, a right-handed world frame.
 
-#![forbid(unsafe_code)]
+// `unsafe` appears only in `tcf::simd`, where run-time CPU dispatch needs it.
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod cli;

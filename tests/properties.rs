@@ -130,13 +130,28 @@ proptest! {
     }
 
     #[test]
-    fn batch_equals_one_by_one(points in control_points(), k in order(), ps in prop::collection::vec(point3(), 1..50)) {
+    fn batch_equals_one_by_one(points in control_points(), k in order(), ps in prop::collection::vec(point3(), 1..600)) {
+        // The batch path interpolates by a matrix product, whose summation order differs.
         let tcf = compile(&set(points, k, 1.0));
-        let mut out = vec![tcf.evaluate(DVec3::ZERO, &mut Scratch::default()); ps.len()];
-        tcf.evaluate_batch(&ps, &mut out);
         let mut s = Scratch::default();
-        for (p, o) in ps.iter().zip(&out) {
-            prop_assert_eq!(*o, tcf.evaluate(*p, &mut s));
+        let mut out = vec![tcf.evaluate(DVec3::ZERO, &mut s); ps.len()];
+        tcf.evaluate_batch(&ps, &mut out);
+        let mut out_g = vec![tcf.evaluate_with_gradient(DVec3::ZERO, &mut s); ps.len()];
+        tcf.evaluate_batch_with_gradient(&ps, &mut out_g);
+        for ((p, o), g) in ps.iter().zip(&out).zip(&out_g) {
+            let single = tcf.evaluate_with_gradient(*p, &mut s);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + b.abs());
+            // A checker value sits on a cell boundary only if P′ does, to rounding.
+            prop_assert!(close(o.value, single.value) || tcf.textures().contains(&TextureKind::Checker), "{} vs {}", o.value, single.value);
+            prop_assert!(close(g.value, single.value) || tcf.textures().contains(&TextureKind::Checker));
+            for c in 0..3 {
+                prop_assert!(close(g.colour[c], o.colour[c]));
+                prop_assert!(close(g.phase_gradient[c], single.phase_gradient[c]), "{} vs {}", g.phase_gradient, single.phase_gradient);
+            }
+            prop_assert_eq!(g.phase.is_some(), single.phase.is_some());
+            if let (Some(a), Some(b)) = (g.phase, single.phase) {
+                prop_assert!(close(a, b));
+            }
         }
     }
 }
@@ -198,5 +213,31 @@ fn a_single_sine_point_is_the_plain_pattern() {
             "{}",
             e.phase_gradient
         );
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(100))]
+
+    #[test]
+    fn shared_attributes_are_reproduced_exactly(positions in prop::collection::vec([coordinate(), coordinate(), coordinate()], 1..12), k in order(), p in point3(), far in 0.0f64..1e12) {
+        // Every point has scale 0.7 and rz = 3600°: the interpolated values are exactly those,
+        // near and far, whatever the weights' rounding.
+        let points = positions.into_iter().map(|position| ControlPoint {
+            scale: [0.7; 3],
+            rotation: [0.0, 0.0, 3600.0],
+            ..point(position, TextureKind::Sine)
+        }).collect();
+        let tcf = compile(&set(points, k, 1.0));
+        let mut s = Scratch::default();
+        for q in [p, p * far] {
+            let frame = tcf.attributes(q, &mut s).frame();
+            prop_assert_eq!(frame.scale, DVec3::splat(0.7));
+            prop_assert_eq!(frame.rotation.z, 3600f64.to_radians());
+            let e = tcf.evaluate(q, &mut s);
+            let (a, _) = tcf.attributes_with_gradient(q, &mut s);
+            prop_assert_eq!(a.frame().scale, DVec3::splat(0.7));
+            prop_assert!(e.value.is_finite());
+        }
     }
 }

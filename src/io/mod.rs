@@ -30,9 +30,7 @@ pub fn write_atomically(
         use std::os::unix::fs::PermissionsExt;
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
-    let file = builder
-        .tempfile_in(dir)
-        .map_err(write_error)?;
+    let file = builder.tempfile_in(dir).map_err(write_error)?;
     let mut writer = BufWriter::new(file);
     write(&mut writer).map_err(write_error)?;
     let file = writer

@@ -1,15 +1,15 @@
-//! Evaluating the TCF at many points at once: chunks of points spread over the rayon
-//! pool, one scratch per chunk, nothing allocated per point. The results do not depend on
-//! the number of threads (each point is evaluated on its own).
+//! Evaluating the TCF at many points at once: the points are split into chunks spread
+//! over the rayon pool, each worker reusing one scratch, so nothing is allocated per
+//! point. Each point's result depends only on that point, never on the thread count.
 
 use glam::DVec3;
 use rayon::prelude::*;
 
 use super::{Evaluation, GradientEvaluation, Scratch, Tcf};
 
-/// Points per parallel task: large enough to amortise the task and the scratch, small
-/// enough to balance two cores on a few thousand points.
-pub const CHUNK: usize = 1024;
+/// Points per parallel task: enough to amortise the task, few enough to balance two
+/// cores on a few thousand points.
+pub const CHUNK: usize = 512;
 
 impl Tcf {
     /// Evaluates every point of `points` into `out` (same length) in parallel.

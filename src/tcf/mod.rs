@@ -8,6 +8,7 @@
 
 pub mod batch;
 pub mod control_set;
+mod simd;
 pub mod texture_space;
 pub mod weights;
 
@@ -34,6 +35,20 @@ mod row {
 
 /// Most attribute rows a set can have: 16 plus one membership row per texture id.
 pub const MAX_ATTRIBUTES: usize = row::TEXTURES + TextureKind::ALL.len();
+/// Width of a table row for a set with one texture id.
+const NARROW: usize = row::TEXTURES;
+/// Width of a table row for a set mixing ids (≥ MAX_ATTRIBUTES, padded for vectors).
+const WIDE: usize = 24;
+
+/// The attributes of every control point, point-major: row i holds all of point i's
+/// attributes, so interpolation is one vectorised pass `Σ_i w_i · row_i`.
+#[derive(Debug, Clone)]
+enum AttributeTable {
+    /// One texture id: the 16 attributes of SPEC §3.2.
+    Narrow(Vec<[f64; NARROW]>),
+    /// Several ids: the 16 attributes, one membership (0 or 1) per id, zero padding.
+    Wide(Vec<[f64; WIDE]>),
+}
 
 /// The interpolated attributes at a point (SPEC §3.2).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,8 +150,11 @@ pub struct GradientEvaluation {
 #[derive(Debug, Clone)]
 pub struct Tcf {
     kernel: WeightKernel,
-    /// Attribute-major table: row r holds attribute r of every control point.
-    table: Vec<f64>,
+    /// The attributes of control point 0; `table` holds every point's difference from
+    /// it, so an attribute all points share is reproduced exactly and sums stay small.
+    base: [f64; MAX_ATTRIBUTES],
+    /// The attributes of every control point less `base`, one row per point.
+    table: AttributeTable,
     attribute_count: usize,
     /// Distinct texture ids in the set; with more than one, row `TEXTURES + j` is the
     /// membership (0 or 1) of each control point in `textures[j]`.
@@ -164,26 +182,37 @@ impl Tcf {
         } else {
             row::TEXTURES
         };
-        let mut table = vec![0.0; attribute_count * n];
-        for (i, cp) in points.iter().enumerate() {
-            let mut put = |r: usize, v: f64| table[r * n + i] = v;
+        let mut rows = vec![[0.0; WIDE]; n];
+        for (row, cp) in rows.iter_mut().zip(points) {
             let c1 = rgb_srgb_to_linear(cp.colour1);
             let c2 = rgb_srgb_to_linear(cp.colour2);
             for c in 0..3 {
-                put(row::COLOUR1 + c, c1[c]);
-                put(row::COLOUR2 + c, c2[c]);
-                put(row::SCALE + c, cp.scale[c]);
-                put(row::ROTATION + c, cp.rotation[c].to_radians());
-                put(row::OFFSET + c, cp.offset[c]);
+                row[row::COLOUR1 + c] = c1[c];
+                row[row::COLOUR2 + c] = c2[c];
+                row[row::SCALE + c] = cp.scale[c];
+                row[row::ROTATION + c] = cp.rotation[c].to_radians();
+                row[row::OFFSET + c] = cp.offset[c];
             }
-            put(row::TURBULENCE, cp.turbulence);
+            row[row::TURBULENCE] = cp.turbulence;
             if textures.len() > 1 {
                 let j = textures.iter().position(|t| *t == cp.texture).unwrap_or(0);
-                put(row::TEXTURES + j, 1.0);
+                row[row::TEXTURES + j] = 1.0;
             }
         }
+        let base: [f64; MAX_ATTRIBUTES] = std::array::from_fn(|k| rows[0][k]);
+        for row in &mut rows {
+            for (v, b) in row.iter_mut().zip(&base) {
+                *v -= b;
+            }
+        }
+        let table = if textures.len() > 1 {
+            AttributeTable::Wide(rows)
+        } else {
+            AttributeTable::Narrow(rows.iter().map(|r| std::array::from_fn(|k| r[k])).collect())
+        };
         Self {
             kernel: WeightKernel::new(&positions, set.order, set.radius),
+            base,
             table,
             attribute_count,
             textures,
@@ -222,20 +251,18 @@ impl Tcf {
         scratch.weights()
     }
 
-    /// The interpolated attributes at `p`.
-    pub fn attributes(&self, p: DVec3, scratch: &mut Scratch) -> Attributes {
-        self.kernel.evaluate(p, scratch);
-        self.interpolate(scratch)
-    }
-
-    fn interpolate(&self, scratch: &Scratch) -> Attributes {
-        let n = self.len();
-        let w = scratch.weights();
+    /// `Σ_i c_i (A_i − A_0)` for coefficients `c` (weights or basis values).
+    fn weighted_differences(&self, c: &[f64]) -> [f64; MAX_ATTRIBUTES] {
         let mut values = [0.0; MAX_ATTRIBUTES];
-        for (value, row) in values.iter_mut().zip(self.table.chunks_exact(n)) {
-            *value = dot(w, row);
+        match &self.table {
+            AttributeTable::Narrow(rows) => {
+                values[..NARROW].copy_from_slice(&simd::accumulate16(c, rows))
+            }
+            AttributeTable::Wide(rows) => {
+                values.copy_from_slice(&simd::accumulate24(c, rows)[..MAX_ATTRIBUTES])
+            }
         }
-        Attributes { values }
+        values
     }
 
     /// The interpolated attributes at `p` and their gradients.
@@ -245,18 +272,54 @@ impl Tcf {
         scratch: &mut Scratch,
     ) -> (Attributes, AttributeGradients) {
         self.kernel.evaluate_with_gradient(p, scratch);
-        let attributes = self.interpolate(scratch);
-        let n = self.len();
-        let mut rows = [DVec3::ZERO; MAX_ATTRIBUTES];
-        // ∇A = Σ_i ∇w_i A_i.
-        for (g, row) in rows.iter_mut().zip(self.table.chunks_exact(n)) {
-            *g = DVec3::new(
-                dot(&scratch.grad[0], row),
-                dot(&scratch.grad[1], row),
-                dot(&scratch.grad[2], row),
-            );
+        let [gx, gy, gz] = &scratch.grad;
+        // A = Σ_i w_i A_i and ∇A = Σ_i ∇w_i A_i, in one pass over the table.
+        let coefficients = [
+            scratch.weights(),
+            gx.as_slice(),
+            gy.as_slice(),
+            gz.as_slice(),
+        ];
+        let mut sums = [[0.0; MAX_ATTRIBUTES]; 4];
+        match &self.table {
+            AttributeTable::Narrow(rows) => {
+                for (s, a) in sums
+                    .iter_mut()
+                    .zip(simd::accumulate16x4(coefficients, rows))
+                {
+                    s[..NARROW].copy_from_slice(&a);
+                }
+            }
+            AttributeTable::Wide(rows) => {
+                for (s, a) in sums
+                    .iter_mut()
+                    .zip(simd::accumulate24x4(coefficients, rows))
+                {
+                    s.copy_from_slice(&a[..MAX_ATTRIBUTES]);
+                }
+            }
         }
-        (attributes, AttributeGradients { rows })
+        // Σ_i ∇w_i = 0, so ∇A = Σ_i ∇w_i (A_i − A_0) needs no base term.
+        let mut rows = [DVec3::ZERO; MAX_ATTRIBUTES];
+        for (r, g) in rows.iter_mut().enumerate() {
+            *g = DVec3::new(sums[1][r], sums[2][r], sums[3][r]);
+        }
+        let mut values = sums[0];
+        values.iter_mut().zip(&self.base).for_each(|(v, b)| *v += b);
+        (Attributes { values }, AttributeGradients { rows })
+    }
+
+    /// The interpolated attributes at `p`, `A = A_0 + Σ_i f_i (A_i − A_0) / Σ_i f_i`: the
+    /// table sums are divided by Σf once instead of normalising every weight.
+    pub fn attributes(&self, p: DVec3, scratch: &mut Scratch) -> Attributes {
+        let sum = self.kernel.basis(p, scratch, false, true);
+        let mut values = self.weighted_differences(scratch.weights());
+        let inv_sum = 1.0 / sum;
+        values
+            .iter_mut()
+            .zip(&self.base)
+            .for_each(|(v, b)| *v = *v * inv_sum + b);
+        Attributes { values }
     }
 
     /// Weight of texture id `j` of [`Self::textures`] at the point (1 for a single id).
@@ -290,7 +353,12 @@ impl Tcf {
     /// Value and colour at a world point (no derivatives).
     pub fn evaluate(&self, p: DVec3, scratch: &mut Scratch) -> Evaluation {
         let attributes = self.attributes(p, scratch);
-        let value = self.value_at(p, &attributes);
+        self.finish(p, &attributes)
+    }
+
+    /// Value and colour at `p` from its interpolated attributes.
+    fn finish(&self, p: DVec3, attributes: &Attributes) -> Evaluation {
+        let value = self.value_at(p, attributes);
         Evaluation {
             value,
             colour: blend(attributes.colour1(), attributes.colour2(), value),
@@ -300,6 +368,17 @@ impl Tcf {
     /// Value, colour, phase and their world-frame gradients at `p`, through the whole TCF.
     pub fn evaluate_with_gradient(&self, p: DVec3, scratch: &mut Scratch) -> GradientEvaluation {
         let (attributes, gradients) = self.attributes_with_gradient(p, scratch);
+        self.finish_with_gradient(p, &attributes, &gradients)
+    }
+
+    /// Value, colour, phase and gradients at `p` from its attributes and their gradients.
+    fn finish_with_gradient(
+        &self,
+        p: DVec3,
+        attributes: &Attributes,
+        gradients: &AttributeGradients,
+    ) -> GradientEvaluation {
+        let attributes = *attributes;
         let frame = attributes.frame();
         let (p_tex, jacobian) =
             texture_space::texture_from_world_with_jacobian(p, &frame, &gradients.frame());
@@ -369,24 +448,4 @@ pub fn bump_normal(n: DVec3, value_gradient: DVec3, strength: f64) -> DVec3 {
     } else {
         n
     }
-}
-
-#[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    // Four accumulators let the loop vectorise without reassociation flags.
-    let mut acc = [0.0; 4];
-    let chunks_a = a.chunks_exact(4);
-    let chunks_b = b.chunks_exact(4);
-    let tail: f64 = chunks_a
-        .remainder()
-        .iter()
-        .zip(chunks_b.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in chunks_a.zip(chunks_b) {
-        for k in 0..4 {
-            acc[k] += x[k] * y[k];
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }

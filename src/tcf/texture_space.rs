@@ -3,11 +3,23 @@
 
 use glam::{DMat3, DVec3};
 
-/// The rotation `R = Rz(rz) · Ry(ry) · Rx(rx)`, angles in radians about the world axes.
+/// `(sin a, cos a)`, skipping the trigonometry for the common angle 0.
+#[inline]
+fn sin_cos(a: f64) -> (f64, f64) {
+    if a == 0.0 { (0.0, 1.0) } else { a.sin_cos() }
+}
+
+/// The rotation `R = Rz(rz) · Ry(ry) · Rx(rx)`, angles in radians about the world axes,
+/// written out (columns are the images of the world axes).
 pub fn rotation(angles_radians: DVec3) -> DMat3 {
-    DMat3::from_rotation_z(angles_radians.z)
-        * DMat3::from_rotation_y(angles_radians.y)
-        * DMat3::from_rotation_x(angles_radians.x)
+    let (sx, cx) = sin_cos(angles_radians.x);
+    let (sy, cy) = sin_cos(angles_radians.y);
+    let (sz, cz) = sin_cos(angles_radians.z);
+    DMat3::from_cols(
+        DVec3::new(cz * cy, sz * cy, -sy),
+        DVec3::new(cz * sy * sx - sz * cx, sz * sy * sx + cz * cx, cy * sx),
+        DVec3::new(cz * sy * cx + sz * sx, sz * sy * cx - cz * sx, cy * cx),
+    )
 }
 
 /// Derivative of an axis rotation with respect to its angle: `R(θ + π/2)` with the axis's
@@ -99,6 +111,20 @@ pub fn outer(a: DVec3, b: DVec3) -> DMat3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rotation_is_the_product_of_axis_rotations() {
+        for angles in [
+            DVec3::new(0.3, -1.2, 2.5),
+            DVec3::new(0.0, 1.5, 0.0),
+            DVec3::new(40.0, 0.0, -7.0),
+        ] {
+            let product = DMat3::from_rotation_z(angles.z)
+                * DMat3::from_rotation_y(angles.y)
+                * DMat3::from_rotation_x(angles.x);
+            assert!(rotation(angles).abs_diff_eq(product, 1e-15), "{angles}");
+        }
+    }
 
     #[test]
     fn rotation_is_z_y_x() {

@@ -11,10 +11,13 @@
 //!   while the largest `f_i` is at least [`FAST_PATH_MIN_F`], where every `f_i` it loses to
 //!   underflow has a relative weight below 1e-150 — far under f64 resolution — so it is
 //!   exactly as stable as the log path; otherwise the point falls back to the log path.
+//!   (It checks the sum: `Σ f ≥ n · FAST_PATH_MIN_F` implies the largest f is that big.)
 //!
 //! Control points are held as a structure of arrays so the loops over them vectorise.
 
 use glam::DVec3;
+
+use super::simd;
 
 /// Largest integer order evaluated by repeated squaring.
 pub const MAX_FAST_ORDER: u32 = 128;
@@ -80,37 +83,20 @@ pub fn softplus(u: f64) -> f64 {
 
 /// `base[i]^k` into `result`, by binary exponentiation over whole slices (vectorises).
 fn integer_power(base: &mut [f64], result: &mut [f64], k: u32) {
-    match k {
-        1 => result.copy_from_slice(base),
-        2 => result
-            .iter_mut()
-            .zip(base.iter())
-            .for_each(|(r, b)| *r = b * b),
-        3 => result
-            .iter_mut()
-            .zip(base.iter())
-            .for_each(|(r, b)| *r = b * b * b),
-        4 => result
-            .iter_mut()
-            .zip(base.iter())
-            .for_each(|(r, b)| *r = (b * b) * (b * b)),
-        _ => {
-            result.fill(1.0);
-            let mut k = k;
-            loop {
-                if k & 1 == 1 {
-                    result
-                        .iter_mut()
-                        .zip(base.iter())
-                        .for_each(|(r, b)| *r *= b);
-                }
-                k >>= 1;
-                if k == 0 {
-                    break;
-                }
-                base.iter_mut().for_each(|b| *b *= *b);
-            }
+    result.fill(1.0);
+    let mut k = k;
+    loop {
+        if k & 1 == 1 {
+            result
+                .iter_mut()
+                .zip(base.iter())
+                .for_each(|(r, b)| *r *= b);
         }
+        k >>= 1;
+        if k == 0 {
+            break;
+        }
+        base.iter_mut().for_each(|b| *b *= *b);
     }
 }
 
@@ -151,14 +137,6 @@ impl WeightKernel {
         self.integer_order.is_some()
     }
 
-    fn squared_distances(&self, p: DVec3, d2: &mut [f64]) {
-        let s = self.inv_radius2;
-        for (((d, x), y), z) in d2.iter_mut().zip(&self.xs).zip(&self.ys).zip(&self.zs) {
-            let (dx, dy, dz) = (p.x - x, p.y - y, p.z - z);
-            *d = (dx * dx + dy * dy + dz * dz) * s;
-        }
-    }
-
     /// Normalised weights at `p`, left in `scratch.weights()`.
     pub fn evaluate(&self, p: DVec3, scratch: &mut WeightScratch) {
         self.evaluate_impl(p, scratch, false, true);
@@ -178,29 +156,50 @@ impl WeightKernel {
         with_gradient: bool,
         allow_fast: bool,
     ) {
-        let n = self.len();
-        scratch.resize(n);
-        self.squared_distances(p, &mut scratch.d2);
-        let fast = allow_fast
-            && self
-                .integer_order
-                .is_some_and(|k| self.fast_path(scratch, k, with_gradient));
-        if !fast {
-            self.log_path(scratch, with_gradient);
-        }
-        // Normalise. The sum is ≥ the largest f, which is ≥ FAST_PATH_MIN_F (fast path) or
-        // exactly 1 (log path), so the division is safe.
-        let sum: f64 = scratch.f.iter().sum();
-        let inv_sum = 1.0 / sum;
-        scratch.f.iter_mut().for_each(|f| *f *= inv_sum);
+        let sum = self.basis(p, scratch, with_gradient, allow_fast);
+        simd::scale(&mut scratch.f, 1.0 / sum);
         if with_gradient {
             self.finish_gradient(p, scratch);
         }
     }
 
-    /// Integer-order path; returns false (leaving scratch to be overwritten) when the
-    /// nearest point's `f` is below [`FAST_PATH_MIN_F`].
-    fn fast_path(&self, scratch: &mut WeightScratch, k: u32, with_gradient: bool) -> bool {
+    /// The basis values at `p`, all multiplied by one positive factor, into the scratch;
+    /// returns their sum, which is at least [`FAST_PATH_MIN_F`] (so `f_i / sum` are the
+    /// weights, and dividing by the sum is safe). With `with_gradient`, `grad[0]` also
+    /// receives `σ_i / d_i²` for [`Self::finish_gradient`].
+    pub(crate) fn basis(
+        &self,
+        p: DVec3,
+        scratch: &mut WeightScratch,
+        with_gradient: bool,
+        allow_fast: bool,
+    ) -> f64 {
+        scratch.resize(self.len());
+        if let Some(k) = self.integer_order.filter(|_| allow_fast) {
+            self.fast_path(p, scratch, k, with_gradient);
+            let sum = simd::sum(&scratch.f);
+            // sum ≥ n·min ⇒ the largest f ≥ FAST_PATH_MIN_F: the fast path is exact.
+            if sum >= self.len() as f64 * FAST_PATH_MIN_F {
+                return sum;
+            }
+        } else {
+            let p = p.to_array();
+            simd::squared_distances(
+                &self.xs,
+                &self.ys,
+                &self.zs,
+                p,
+                self.inv_radius2,
+                &mut scratch.d2,
+            );
+        }
+        // The log path: the largest shifted f is exactly 1, so the sum is ≥ 1.
+        self.log_path(scratch, with_gradient);
+        simd::sum(&scratch.f)
+    }
+
+    /// Integer-order path: the squared distances and `f_i = 1 / (1 + d_i^(2k))`.
+    fn fast_path(&self, p: DVec3, scratch: &mut WeightScratch, k: u32, with_gradient: bool) {
         let WeightScratch {
             d2,
             f,
@@ -208,9 +207,16 @@ impl WeightKernel {
             grad,
             ..
         } = scratch;
+        let (xs, ys, zs, s) = (&self.xs, &self.ys, &self.zs, self.inv_radius2);
+        if !with_gradient && k <= 6 {
+            // The common case in one fused pass: d², q and f together.
+            simd::basis_small_order(xs, ys, zs, p.to_array(), s, k, d2, f);
+            return;
+        }
+        simd::squared_distances(xs, ys, zs, p.to_array(), s, d2);
+        // f holds q = d^(2k) first.
         power_base.clear();
         power_base.extend_from_slice(d2);
-        // f temporarily holds q = d^(2k).
         integer_power(power_base, f, k);
         if with_gradient {
             // σ/d² = (q/d²)/(1+q), saturating to 1/d² for huge q; 0 at d = 0 (it multiplies
@@ -225,12 +231,9 @@ impl WeightKernel {
                 };
             }
         }
-        let mut f_max = 0.0f64;
         for q in f.iter_mut() {
             *q = 1.0 / (1.0 + *q);
-            f_max = f_max.max(*q);
         }
-        f_max >= FAST_PATH_MIN_F
     }
 
     /// Log-space path for any order.
