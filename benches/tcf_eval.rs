@@ -11,7 +11,6 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use glam::DVec3;
-use rayon::prelude::*;
 use tcf::tcf::{ControlPoint, ControlSet, Evaluation, Scratch, Tcf};
 use tcf::texture::{PatternParams, TextureKind};
 
@@ -45,6 +44,13 @@ fn control_set(n: usize, order: f64, texture: TextureKind, turbulence: f64) -> C
     }
 }
 
+fn tcf_of(n: usize) -> Tcf {
+    Tcf::new(
+        &control_set(n, 2.0, TextureKind::Sine, 0.0),
+        PatternParams::default(),
+    )
+}
+
 fn points(count: usize) -> Vec<DVec3> {
     (0..count)
         .map(|i| {
@@ -67,6 +73,8 @@ fn bench(c: &mut Criterion) {
         };
         pts.len()
     ];
+    let mut attributes =
+        vec![tcf_of(1).attributes(DVec3::ZERO, &mut Scratch::default()); pts.len()];
     let mut group = c.benchmark_group("pairs");
     group.sample_size(10);
     for order in [2.0, 2.5] {
@@ -77,16 +85,7 @@ fn bench(c: &mut Criterion) {
             );
             group.throughput(Throughput::Elements((pts.len() * n) as u64));
             group.bench_with_input(BenchmarkId::new(format!("k{order}"), n), &n, |b, _| {
-                b.iter(|| {
-                    pts.par_chunks(512)
-                        .map_init(Scratch::default, |s, chunk| {
-                            chunk
-                                .iter()
-                                .map(|p| tcf.attributes(*p, s).turbulence())
-                                .sum::<f64>()
-                        })
-                        .sum::<f64>()
-                })
+                b.iter(|| tcf.attributes_batch(&pts, &mut attributes))
             });
         }
     }

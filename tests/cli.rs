@@ -18,17 +18,16 @@ fn run(args: &[&str], stdin: Option<&str>) -> Output {
         .stderr(Stdio::piped())
         .spawn()
         .expect("tcf runs");
-    if let Some(text) = stdin {
-        child
-            .stdin
-            .take()
-            .unwrap()
-            .write_all(text.as_bytes())
-            .unwrap();
-    } else {
-        drop(child.stdin.take());
-    }
-    child.wait_with_output().unwrap()
+    // Feed standard input from a thread while the output is read, so neither pipe fills.
+    let mut pipe = child.stdin.take().unwrap();
+    let text = stdin.unwrap_or("").to_owned();
+    let writer = std::thread::spawn(move || {
+        // A child that stops early (bad input) closes its end: that is not an error here.
+        let _ = pipe.write_all(text.as_bytes());
+    });
+    let output = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    output
 }
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
@@ -234,4 +233,29 @@ fn slice_writes_a_png_whole() {
     );
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8(out.stderr).unwrap().contains("--extent"));
+}
+
+#[test]
+fn eval_streams_many_blocks_in_order() {
+    // 200 003 rows cross several 65 536-row blocks; every row comes back, in order.
+    let dir = tempfile::tempdir().unwrap();
+    let controls = write(dir.path(), "c.json", SINE);
+    let rows: String = (0..200_003)
+        .map(|i| format!("{},{},0\n", f64::from(i) * 1e-3, i % 7))
+        .collect();
+    let out = run(
+        &[
+            "eval",
+            "--controls",
+            controls.to_str().unwrap(),
+            "--points",
+            "-",
+        ],
+        Some(&rows),
+    );
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.lines().count(), 200_004);
+    let last = text.lines().last().unwrap();
+    assert!(last.starts_with("200.002,5,0,"), "{last}");
 }

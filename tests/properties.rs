@@ -241,3 +241,30 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn bump_mapping_bends_normals_along_the_surface_gradient() {
+    // A sine along x seen on the plane z = 0 (normal +z): ∇v is along x, so the bent
+    // normal tilts against +x in proportion to the strength, stays unit, and is unchanged
+    // where ∇v = 0 (crests) or the strength is 0.
+    let tcf = compile(&set(
+        vec![point([0.0, 0.0, 0.0], TextureKind::Sine)],
+        2.0,
+        1.0,
+    ));
+    let n = DVec3::Z;
+    let p = DVec3::new(0.0, 0.3, 0.0); // v = ½, ∇v = (π, 0, 0)
+    let e = tcf.evaluate_with_gradient(p, &mut Scratch::default());
+    assert!((e.value_gradient - DVec3::new(std::f64::consts::PI, 0.0, 0.0)).length() < 1e-12);
+    let bent = tcf::tcf::bump_normal(n, e.value_gradient, 0.1);
+    let expected = DVec3::new(-0.1 * std::f64::consts::PI, 0.0, 1.0).normalize();
+    assert!((bent - expected).length() < 1e-12, "{bent}");
+    assert_eq!(tcf::tcf::bump_normal(n, e.value_gradient, 0.0), n);
+    let crest = tcf.evaluate_with_gradient(DVec3::new(0.25, 0.0, 0.0), &mut Scratch::default());
+    assert!((tcf::tcf::bump_normal(n, crest.value_gradient, 0.1) - n).length() < 1e-12);
+    // The normal component of ∇v never bends the normal.
+    assert_eq!(tcf::tcf::bump_normal(n, DVec3::new(0.0, 0.0, 5.0), 1.0), n);
+    // Huge strengths stay unit and finite.
+    let b = tcf::tcf::bump_normal(n, e.value_gradient, 1e300);
+    assert!(b.is_finite() && (b.length() - 1.0).abs() < 1e-12, "{b}");
+}

@@ -313,13 +313,45 @@ impl Tcf {
     /// table sums are divided by Σf once instead of normalising every weight.
     pub fn attributes(&self, p: DVec3, scratch: &mut Scratch) -> Attributes {
         let sum = self.kernel.basis(p, scratch, false, true);
-        let mut values = self.weighted_differences(scratch.weights());
-        let inv_sum = 1.0 / sum;
+        self.from_sums(self.weighted_differences(scratch.weights()), sum)
+    }
+
+    /// Attributes from `Σ_i f_i (A_i − A_0)` and `Σ_i f_i`.
+    fn from_sums(&self, mut values: [f64; MAX_ATTRIBUTES], basis_sum: f64) -> Attributes {
+        let inv_sum = 1.0 / basis_sum;
         values
             .iter_mut()
             .zip(&self.base)
             .for_each(|(v, b)| *v = *v * inv_sum + b);
         Attributes { values }
+    }
+
+    /// The attributes at four points at once: one pass over the table serves all four,
+    /// which halves the memory traffic per pair against four calls of
+    /// [`Self::attributes`] (and gives the same values to rounding).
+    pub fn attributes4(&self, points: [DVec3; 4], scratch: &mut [Scratch; 4]) -> [Attributes; 4] {
+        let sums: [f64; 4] =
+            std::array::from_fn(|j| self.kernel.basis(points[j], &mut scratch[j], false, true));
+        let c = [
+            scratch[0].weights(),
+            scratch[1].weights(),
+            scratch[2].weights(),
+            scratch[3].weights(),
+        ];
+        let mut values = [[0.0; MAX_ATTRIBUTES]; 4];
+        match &self.table {
+            AttributeTable::Narrow(rows) => {
+                for (v, a) in values.iter_mut().zip(simd::accumulate16x4(c, rows)) {
+                    v[..NARROW].copy_from_slice(&a);
+                }
+            }
+            AttributeTable::Wide(rows) => {
+                for (v, a) in values.iter_mut().zip(simd::accumulate24x4(c, rows)) {
+                    v.copy_from_slice(&a[..MAX_ATTRIBUTES]);
+                }
+            }
+        }
+        std::array::from_fn(|j| self.from_sums(values[j], sums[j]))
     }
 
     /// Weight of texture id `j` of [`Self::textures`] at the point (1 for a single id).
