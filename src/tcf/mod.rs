@@ -313,11 +313,15 @@ impl Tcf {
     /// table sums are divided by Σf once instead of normalising every weight.
     pub fn attributes(&self, p: DVec3, scratch: &mut Scratch) -> Attributes {
         let sum = self.kernel.basis(p, scratch, false, true);
-        self.from_sums(self.weighted_differences(scratch.weights()), sum)
+        self.attributes_from_sums(self.weighted_differences(scratch.weights()), sum)
     }
 
     /// Attributes from `Σ_i f_i (A_i − A_0)` and `Σ_i f_i`.
-    fn from_sums(&self, mut values: [f64; MAX_ATTRIBUTES], basis_sum: f64) -> Attributes {
+    fn attributes_from_sums(
+        &self,
+        mut values: [f64; MAX_ATTRIBUTES],
+        basis_sum: f64,
+    ) -> Attributes {
         let inv_sum = 1.0 / basis_sum;
         values
             .iter_mut()
@@ -351,7 +355,7 @@ impl Tcf {
                 }
             }
         }
-        std::array::from_fn(|j| self.from_sums(values[j], sums[j]))
+        std::array::from_fn(|j| self.attributes_from_sums(values[j], sums[j]))
     }
 
     /// Weight of texture id `j` of [`Self::textures`] at the point (1 for a single id).
