@@ -60,6 +60,132 @@ pub fn squared_distances(
     }
 }
 
+/// `1 + z/3 + z²/5 + … + z¹⁰/21`, highest power first: `2s · Σ` is `ln((1+s)/(1−s))`.
+const ATANH_SERIES: [f64; 11] = [
+    1.0 / 21.0,
+    1.0 / 19.0,
+    1.0 / 17.0,
+    1.0 / 15.0,
+    1.0 / 13.0,
+    1.0 / 11.0,
+    1.0 / 9.0,
+    1.0 / 7.0,
+    1.0 / 5.0,
+    1.0 / 3.0,
+    1.0,
+];
+
+/// `Σ_{j≤13} r^j / j!`, highest power first.
+const EXP_SERIES: [f64; 14] = [
+    1.0 / 6_227_020_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 39_916_800.0,
+    1.0 / 3_628_800.0,
+    1.0 / 362_880.0,
+    1.0 / 40_320.0,
+    1.0 / 5_040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    1.0 / 2.0,
+    1.0,
+    1.0,
+];
+
+/// A polynomial by Horner's rule, coefficients from the highest power down.
+#[inline(always)]
+fn horner(x: f64, coefficients: &[f64]) -> f64 {
+    coefficients.iter().fold(0.0, |acc, c| acc * x + c)
+}
+
+/// Natural logarithm without branches, so loops calling it vectorise: ln 0 = −∞,
+/// ln ∞ = ∞, subnormals handled; for x > 0 within 2 ulp of `f64::ln` (tested).
+/// Negative and NaN inputs give NaN-free garbage and must not be passed.
+#[inline(always)]
+pub fn ln(x: f64) -> f64 {
+    const TWO_54: f64 = 18_014_398_509_481_984.0;
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1; // ln 2 with 32 trailing zero bits
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    let subnormal = x < f64::MIN_POSITIVE;
+    let scaled = if subnormal { x * TWO_54 } else { x };
+    let bits = scaled.to_bits();
+    // The biased exponent as a float, by placing it in the mantissa of 2^52.
+    let exponent =
+        f64::from_bits(0x4330_0000_0000_0000 | ((bits >> 52) & 0x7ff)) - 4_503_599_627_371_519.0; // 2^52 + 1023
+    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000); // [1, 2)
+    let big = m > std::f64::consts::SQRT_2;
+    m = if big { 0.5 * m } else { m };
+    let e = exponent + if big { 1.0 } else { 0.0 } - if subnormal { 54.0 } else { 0.0 };
+    // ln m = 2 atanh s = 2s (1 + s²/3 + s⁴/5 + …), |s| ≤ 0.1716: terms to s²⁰ leave < 1e-19.
+    let s = (m - 1.0) / (m + 1.0);
+    let z = s * s;
+    let series = horner(z, &ATANH_SERIES);
+    let ln_m = 2.0 * s * series;
+    let result = e * LN2_HI + (ln_m + e * LN2_LO);
+    if x == 0.0 {
+        f64::NEG_INFINITY
+    } else if x == f64::INFINITY {
+        f64::INFINITY
+    } else {
+        result
+    }
+}
+
+/// e^x without branches, so loops calling it vectorise: within 2 ulp of `f64::exp`
+/// over the whole range (subnormal results included); x > 709.78 gives ∞, x < −745.13
+/// gives 0.
+#[inline(always)]
+pub fn exp(x: f64) -> f64 {
+    const LOG2_E: f64 = std::f64::consts::LOG2_E;
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52: adding it rounds to an integer
+    let clamped = x.clamp(-745.2, 709.8);
+    let shifted = clamped * LOG2_E + ROUND;
+    let n = shifted - ROUND; // round(x / ln 2), as a float
+    let r = (clamped - n * LN2_HI) - n * LN2_LO; // |r| ≤ ½ ln 2
+    // e^r by its Taylor series to r¹³: the remainder is below 1.2e-17 for |r| ≤ 0.347.
+    let p = horner(r, &EXP_SERIES);
+    // 2^n as 2^n1 · 2^n2 (each in [−538, 512], so always a normal number), from the integer
+    // in the low bits of `shifted`: p·2^n1 is exact and the last product rounds once.
+    let n_int = (shifted.to_bits() as i64).wrapping_sub(ROUND.to_bits() as i64);
+    let n1 = n_int >> 1;
+    let n2 = n_int - n1;
+    let power = |e: i64| f64::from_bits(((e + 1023) as u64) << 52);
+    let result = p * power(n1) * power(n2);
+    if x > 709.782_712_893_384 {
+        f64::INFINITY
+    } else if x < -745.133_219_101_941_1 {
+        0.0
+    } else {
+        result
+    }
+}
+
+/// `q[i] = d2[i]^k = e^(k ln d2[i])` for any order k > 0 (0 at d2 = 0); same length.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+pub fn real_power(d2: &[f64], k: f64, q: &mut [f64]) {
+    for (q, d) in q.iter_mut().zip(d2) {
+        *q = exp(k * ln(*d));
+    }
+}
+
+/// `f[i] = e^(u_min − u_i)` with `u_i = k ln d2[i]`: the basis values rescaled by
+/// `e^(u_min)`, for points so far from every control point that `1 + d^(2k) = d^(2k)`.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+pub fn far_basis(d2: &[f64], k: f64, f: &mut [f64]) {
+    for (f, d) in f.iter_mut().zip(d2) {
+        *f = k * ln(*d);
+    }
+    let u_min = f
+        .iter()
+        .fold(f64::INFINITY, |m, &u| if u < m { u } else { m });
+    for u in f.iter_mut() {
+        *u = exp(u_min - *u);
+    }
+}
+
 /// Σ values, with four accumulators.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub fn sum(values: &[f64]) -> f64 {
@@ -158,6 +284,52 @@ mod tests {
             assert_eq!(four[2][k], 0.0);
             assert_eq!(four[3][k], (0..5).map(|i| rows[i][k]).sum::<f64>());
         }
+    }
+
+    fn ulps(a: f64, b: f64) -> u64 {
+        (a.to_bits() as i64).abs_diff(b.to_bits() as i64)
+    }
+
+    #[test]
+    fn ln_matches_the_standard_library() {
+        let mut x = 4.9e-324f64;
+        while x < 1e308 {
+            for y in [x, x * 1.000_001, x * 1.37, x * 1.414_213, x * 1.414_214] {
+                assert!(
+                    ulps(ln(y), y.ln()) <= 2,
+                    "ln({y}) = {} vs {}",
+                    ln(y),
+                    y.ln()
+                );
+            }
+            x *= 1.91;
+        }
+        assert_eq!(ln(1.0), 0.0);
+        assert_eq!(ln(0.0), f64::NEG_INFINITY);
+        assert_eq!(ln(f64::INFINITY), f64::INFINITY);
+    }
+
+    #[test]
+    fn exp_matches_the_standard_library() {
+        let mut x = -745.0;
+        while x < 709.78 {
+            assert!(
+                ulps(exp(x), x.exp()) <= 2,
+                "exp({x}) = {} vs {}",
+                exp(x),
+                x.exp()
+            );
+            x += 0.0137;
+        }
+        for x in [
+            0.0, 1e-300, -1e-300, 1.0, -1.0, 709.5, 709.78, -708.39, -745.1,
+        ] {
+            assert!(ulps(exp(x), x.exp()) <= 2, "exp({x})");
+        }
+        assert_eq!(exp(710.0), f64::INFINITY);
+        assert_eq!(exp(f64::INFINITY), f64::INFINITY);
+        assert_eq!(exp(-746.0), 0.0);
+        assert_eq!(exp(f64::NEG_INFINITY), 0.0);
     }
 
     #[test]

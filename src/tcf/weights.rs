@@ -1,17 +1,22 @@
 //! The normalised basis weights of SPEC §3.1 and their gradient.
 //!
-//! `f_i = 1 / (1 + d_i^(2k))` with `d_i = |P − c_i| / ρ`, `w_i = f_i / Σ_j f_j`. Two
-//! evaluation paths give the same weights:
+//! `f_i = 1 / (1 + d_i^(2k))` with `d_i = |P − c_i| / ρ`, `w_i = f_i / Σ_j f_j`.
 //!
-//! * the **log path**, for any order: `ln f_i = −softplus(k · ln d_i²)` followed by a
-//!   max-shifted softmax. It cannot overflow, never forms 0/0 and always keeps the nearest
-//!   point (its shifted weight is exactly 1 before normalisation);
-//! * the **integer fast path**, for integer orders up to [`MAX_FAST_ORDER`]: `d²` raised
-//!   to the k-th power by repeated squaring, no logarithm or exponential. It is used only
-//!   while the largest `f_i` is at least [`FAST_PATH_MIN_F`], where every `f_i` it loses to
-//!   underflow has a relative weight below 1e-150 — far under f64 resolution — so it is
-//!   exactly as stable as the log path; otherwise the point falls back to the log path.
-//!   (It checks the sum: `Σ f ≥ n · FAST_PATH_MIN_F` implies the largest f is that big.)
+//! SPEC §3.1 asks for the log-space form `ln f_i = −softplus(k·ln d_i²)` followed by a
+//! softmax. It is evaluated here in two regimes that are each exact to f64 rounding:
+//!
+//! * **near** (the largest `f_i` is at least [`FAST_PATH_MIN_F`]): `q_i = d_i^(2k)` and
+//!   `f_i = 1/(1 + q_i)` directly — the softmax of `−softplus(u_i)` without its shift.
+//!   A `q_i` that overflows gives `f_i = 0`, whose true relative weight is below 1e-150,
+//!   far under f64 resolution. For integer orders up to [`MAX_FAST_ORDER`], `q` is `d²`
+//!   raised by multiplication (no logarithm or exponential); for other orders it is
+//!   `e^(k·ln d²)`, with a branch-free `ln` and `exp` that vectorise;
+//! * **far** (every `q_i` above ~1e146, so `softplus(u) = u` exactly): the shifted softmax
+//!   `f_i ∝ e^(u_min − u_i)` with `u_i = k·ln d_i²`, whose largest term is exactly 1.
+//!
+//! Neither can overflow or form 0/0, and the nearest point always keeps the largest weight.
+//! (The regime is chosen from the sum: `Σ f ≥ n · FAST_PATH_MIN_F` implies the largest
+//! `f` is that big.)
 //!
 //! Control points are held as a structure of arrays so the loops over them vectorise.
 
@@ -73,12 +78,6 @@ pub struct WeightKernel {
     xs: Vec<f64>,
     ys: Vec<f64>,
     zs: Vec<f64>,
-}
-
-/// `ln(1 + e^u)` without overflow; `softplus(−∞) = 0`, `softplus(+∞) = +∞`.
-#[inline]
-pub fn softplus(u: f64) -> f64 {
-    u.max(0.0) + (-u.abs()).exp().ln_1p()
 }
 
 /// `base[i]^k` into `result`, by binary exponentiation over whole slices (vectorises).
@@ -147,8 +146,8 @@ impl WeightKernel {
         self.evaluate_impl(p, scratch, true, true);
     }
 
-    /// As [`Self::evaluate_with_gradient`], choosing the path: `allow_fast = false` forces
-    /// the log path (for tests comparing the two).
+    /// As [`Self::evaluate_with_gradient`], choosing the path: `allow_fast = false` takes
+    /// `d^(2k) = e^(k ln d²)` even for integer orders (for tests comparing the two).
     pub fn evaluate_impl(
         &self,
         p: DVec3,
@@ -174,38 +173,46 @@ impl WeightKernel {
         with_gradient: bool,
         allow_fast: bool,
     ) -> f64 {
-        scratch.resize(self.len());
-        if let Some(k) = self.integer_order.filter(|_| allow_fast) {
-            self.fast_path(p, scratch, k, with_gradient);
-            let sum = simd::sum(&scratch.f);
-            // sum ≥ n·min ⇒ the largest f ≥ FAST_PATH_MIN_F: the fast path is exact.
-            if sum >= self.len() as f64 * FAST_PATH_MIN_F {
-                return sum;
+        let n = self.len();
+        scratch.resize(n);
+        match self.integer_order.filter(|_| allow_fast) {
+            Some(k) => self.integer_path(p, scratch, k, with_gradient),
+            None => {
+                let WeightScratch { d2, f, .. } = scratch;
+                simd::squared_distances(
+                    &self.xs,
+                    &self.ys,
+                    &self.zs,
+                    p.to_array(),
+                    self.inv_radius2,
+                    d2,
+                );
+                simd::real_power(d2, self.order, f);
+                Self::basis_from_powers(scratch, with_gradient);
             }
-        } else {
-            let p = p.to_array();
-            simd::squared_distances(
-                &self.xs,
-                &self.ys,
-                &self.zs,
-                p,
-                self.inv_radius2,
-                &mut scratch.d2,
-            );
         }
-        // The log path: the largest shifted f is exactly 1, so the sum is ≥ 1.
-        self.log_path(scratch, with_gradient);
-        simd::sum(&scratch.f)
+        let sum = simd::sum(&scratch.f);
+        // sum ≥ n·min ⇒ the largest f ≥ FAST_PATH_MIN_F: every lost f is negligible.
+        if sum >= n as f64 * FAST_PATH_MIN_F {
+            return sum;
+        }
+        // The far path: every q is above ~1e146, so 1 + q = q and σ = 1 to f64 precision.
+        let WeightScratch { d2, f, grad, .. } = scratch;
+        simd::far_basis(d2, self.order, f);
+        if with_gradient {
+            for (g, d2) in grad[0].iter_mut().zip(d2.iter()) {
+                *g = 1.0 / d2;
+            }
+        }
+        // The largest rescaled f is exactly 1, so the sum is ≥ 1.
+        simd::sum(f)
     }
 
-    /// Integer-order path: the squared distances and `f_i = 1 / (1 + d_i^(2k))`.
-    fn fast_path(&self, p: DVec3, scratch: &mut WeightScratch, k: u32, with_gradient: bool) {
+    /// Integer-order path: the squared distances and `f_i = 1 / (1 + d_i^(2k))`, with
+    /// `d^(2k)` by multiplication.
+    fn integer_path(&self, p: DVec3, scratch: &mut WeightScratch, k: u32, with_gradient: bool) {
         let WeightScratch {
-            d2,
-            f,
-            power_base,
-            grad,
-            ..
+            d2, f, power_base, ..
         } = scratch;
         let (xs, ys, zs, s) = (&self.xs, &self.ys, &self.zs, self.inv_radius2);
         if !with_gradient && k <= 6 {
@@ -214,13 +221,18 @@ impl WeightKernel {
             return;
         }
         simd::squared_distances(xs, ys, zs, p.to_array(), s, d2);
-        // f holds q = d^(2k) first.
         power_base.clear();
         power_base.extend_from_slice(d2);
         integer_power(power_base, f, k);
+        Self::basis_from_powers(scratch, with_gradient);
+    }
+
+    /// From `q_i = d_i^(2k)` in `f`: `σ_i/d_i² = (q_i/d_i²)/(1 + q_i)` into `grad[0]` (when
+    /// asked; saturating to `1/d_i²` for huge q, 0 at d = 0 where it multiplies
+    /// `P − c_i = 0`), then `f_i = 1/(1 + q_i)` (0 where q overflowed to ∞).
+    fn basis_from_powers(scratch: &mut WeightScratch, with_gradient: bool) {
+        let WeightScratch { d2, f, grad, .. } = scratch;
         if with_gradient {
-            // σ/d² = (q/d²)/(1+q), saturating to 1/d² for huge q; 0 at d = 0 (it multiplies
-            // P − c_i = 0 there).
             for ((g, &q), &d2) in grad[0].iter_mut().zip(f.iter()).zip(d2.iter()) {
                 *g = if d2 == 0.0 {
                     0.0
@@ -234,28 +246,6 @@ impl WeightKernel {
         for q in f.iter_mut() {
             *q = 1.0 / (1.0 + *q);
         }
-    }
-
-    /// Log-space path for any order.
-    fn log_path(&self, scratch: &mut WeightScratch, with_gradient: bool) {
-        let k = self.order;
-        let WeightScratch { d2, f, grad, .. } = scratch;
-        let mut max_ln_f = f64::NEG_INFINITY;
-        for ((lf, &d2), g) in f.iter_mut().zip(d2.iter()).zip(grad[0].iter_mut()) {
-            let ln_d2 = d2.ln();
-            let u = k * ln_d2; // = 2k ln d; −∞ at d = 0
-            *lf = -softplus(u);
-            max_ln_f = max_ln_f.max(*lf);
-            if with_gradient {
-                // σ(u)/d² = exp(ln σ(u) − ln d²), ln σ(u) = −softplus(−u); 0 at d = 0.
-                *g = if d2 == 0.0 {
-                    0.0
-                } else {
-                    (-softplus(-u) - ln_d2).exp()
-                };
-            }
-        }
-        f.iter_mut().for_each(|lf| *lf = (*lf - max_ln_f).exp());
     }
 
     /// From `w_i` (in `f`) and `σ_i/d_i²` (in `grad[0]`), the weight gradients
@@ -320,7 +310,7 @@ mod tests {
     }
 
     #[test]
-    fn fast_path_agrees_with_log_path() {
+    fn integer_powers_agree_with_real_powers() {
         let positions: Vec<DVec3> = (0..37)
             .map(|i| {
                 let t = f64::from(i);
@@ -428,14 +418,5 @@ mod tests {
             assert!(s.weights().iter().all(|w| w.is_finite()));
             assert!((0..3).all(|i| s.weight_gradient(i).is_finite()), "k {k}");
         }
-    }
-
-    #[test]
-    fn softplus_limits() {
-        assert_eq!(softplus(f64::NEG_INFINITY), 0.0);
-        assert_eq!(softplus(f64::INFINITY), f64::INFINITY);
-        assert!((softplus(0.0) - 2f64.ln()).abs() < 1e-16);
-        assert_eq!(softplus(800.0), 800.0);
-        assert!(softplus(-800.0) >= 0.0);
     }
 }
