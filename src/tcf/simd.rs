@@ -60,6 +60,12 @@ pub fn squared_distances(
     }
 }
 
+/// ln 2 split as in fdlibm: the high part has 32 trailing zero bits, so `n · LN2_HI` is
+/// exact for every exponent n, and `LN2_HI + LN2_LO` is ln 2 to 1e-27.
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+/// The rest of ln 2 after [`LN2_HI`].
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+
 /// `1 + z/3 + z²/5 + … + z¹⁰/21`, highest power first: `2s · Σ` is `ln((1+s)/(1−s))`.
 const ATANH_SERIES: [f64; 11] = [
     1.0 / 21.0,
@@ -105,8 +111,6 @@ fn horner(x: f64, coefficients: &[f64]) -> f64 {
 #[inline(always)]
 pub fn ln(x: f64) -> f64 {
     const TWO_54: f64 = 18_014_398_509_481_984.0;
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1; // ln 2 with 32 trailing zero bits
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
     let subnormal = x < f64::MIN_POSITIVE;
     let scaled = if subnormal { x * TWO_54 } else { x };
     let bits = scaled.to_bits();
@@ -138,8 +142,6 @@ pub fn ln(x: f64) -> f64 {
 #[inline(always)]
 pub fn exp(x: f64) -> f64 {
     const LOG2_E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
     const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52: adding it rounds to an integer
     let clamped = x.clamp(-745.2, 709.8);
     let shifted = clamped * LOG2_E + ROUND;
