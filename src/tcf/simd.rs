@@ -288,6 +288,8 @@ mod tests {
         }
     }
 
+    use std::f64::consts::SQRT_2;
+
     fn ulps(a: f64, b: f64) -> u64 {
         (a.to_bits() as i64).abs_diff(b.to_bits() as i64)
     }
@@ -296,7 +298,13 @@ mod tests {
     fn ln_matches_the_standard_library() {
         let mut x = 4.9e-324f64;
         while x < 1e308 {
-            for y in [x, x * 1.000_001, x * 1.37, x * 1.414_213, x * 1.414_214] {
+            for y in [
+                x,
+                x * 1.000_001,
+                x * 1.37,
+                x * (SQRT_2 - 1e-6),
+                x * (SQRT_2 + 1e-6),
+            ] {
                 assert!(
                     ulps(ln(y), y.ln()) <= 2,
                     "ln({y}) = {} vs {}",
