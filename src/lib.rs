@@ -26,6 +26,7 @@
 pub mod cli;
 pub mod colour;
 pub mod error;
+pub mod geometry;
 pub mod io;
 pub mod tcf;
 pub mod texture;

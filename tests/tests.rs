@@ -4,4 +4,5 @@ mod cli;
 mod common;
 mod hard_cases;
 mod properties;
+mod real_meshes;
 mod reference;

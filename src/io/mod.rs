@@ -1,11 +1,31 @@
 //! Files at the boundary: every reader and writer of tcf lives here.
 
+pub mod obj;
+pub mod ply;
 pub mod points;
 
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use crate::error::{Error, Result};
+
+/// Reads a mesh by its extension: `.obj` (Wavefront) or `.ply`, case-insensitive.
+pub fn read_mesh(path: &Path) -> Result<crate::geometry::mesh::Mesh> {
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match extension.as_deref() {
+        Some("obj") => obj::read(path),
+        Some("ply") => ply::read(path),
+        _ => Err(crate::error::InputError::new(
+            path,
+            "file name",
+            "expected a mesh ending in .obj or .ply",
+        )
+        .into()),
+    }
+}
 
 /// Writes `path` whole or not at all: the content goes to a temporary file in the same
 /// folder, which is renamed over `path` only once it is complete and flushed. An

@@ -1,0 +1,4 @@
+//! Geometry: triangle meshes (and, later, cameras and ray casting), at the bottom of the
+//! data flow beside the TCF.
+
+pub mod mesh;
