@@ -4,5 +4,6 @@ mod cli;
 mod common;
 mod hard_cases;
 mod properties;
+mod real_colmap;
 mod real_meshes;
 mod reference;

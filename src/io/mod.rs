@@ -1,5 +1,6 @@
 //! Files at the boundary: every reader and writer of tcf lives here.
 
+pub mod colmap;
 pub mod obj;
 pub mod ply;
 pub mod points;

@@ -1,0 +1,444 @@
+//! COLMAP's text model (SPEC §5): `cameras.txt` and `images.txt` (`points3D.txt` is not
+//! needed). Images are matched to photographs by their `NAME`. The writer prints every
+//! number in its shortest round-trip form, so a model written and read back is unchanged.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use glam::{DQuat, DVec3};
+
+use crate::error::{Error, InputError, Result};
+use crate::geometry::camera::{CameraModel, Intrinsics, Pose, PosedCamera};
+
+/// Largest accepted deviation of a quaternion's norm from 1 (COLMAP writes six
+/// significant digits, so real files are off by ~1e-6); within it the quaternion is
+/// normalised, beyond it the file is rejected.
+const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// One line of `cameras.txt`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// `CAMERA_ID`.
+    pub id: u32,
+    /// `MODEL`.
+    pub model: CameraModel,
+    /// `WIDTH`, pixels.
+    pub width: u32,
+    /// `HEIGHT`, pixels.
+    pub height: u32,
+    /// `PARAMS[]`, as many as the model has.
+    pub params: Vec<f64>,
+}
+
+impl Camera {
+    /// The camera's intrinsics.
+    pub fn intrinsics(&self) -> Intrinsics {
+        Intrinsics::from_colmap(self.model, self.width, self.height, &self.params)
+    }
+}
+
+/// The first line of an image's pair in `images.txt`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    /// `IMAGE_ID`.
+    pub id: u32,
+    /// `QW QX QY QZ` as written (norm within 1e-3 of 1; [`Image::pose`] normalises).
+    pub quaternion_wxyz: [f64; 4],
+    /// `TX TY TZ`, mesh units.
+    pub translation: [f64; 3],
+    /// `CAMERA_ID`.
+    pub camera_id: u32,
+    /// `NAME`: the photograph's file name under `images/`.
+    pub name: String,
+}
+
+impl Image {
+    /// The world-to-camera pose, with the quaternion normalised.
+    pub fn pose(&self) -> Pose {
+        let [w, x, y, z] = self.quaternion_wxyz;
+        Pose {
+            rotation: DQuat::from_xyzw(x, y, z, w).normalize(),
+            translation: DVec3::from_array(self.translation),
+        }
+    }
+}
+
+/// A COLMAP text model.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Model {
+    /// Cameras by id.
+    pub cameras: BTreeMap<u32, Camera>,
+    /// Images in file order.
+    pub images: Vec<Image>,
+}
+
+impl Model {
+    /// The posed camera of an image (its camera exists: the reader checks).
+    pub fn posed_camera(&self, image: &Image) -> Option<PosedCamera> {
+        let camera = self.cameras.get(&image.camera_id)?;
+        Some(PosedCamera {
+            intrinsics: camera.intrinsics(),
+            pose: image.pose(),
+        })
+    }
+
+    /// The image with file name `name`.
+    pub fn image(&self, name: &str) -> Option<&Image> {
+        self.images.iter().find(|i| i.name == name)
+    }
+}
+
+/// The folder holding `cameras.txt` and `images.txt` in a dataset: the dataset itself,
+/// `sparse/` or `sparse/0/`, in that order.
+pub fn find_model_dir(dataset: &Path) -> Result<PathBuf> {
+    for dir in [
+        dataset.to_path_buf(),
+        dataset.join("sparse"),
+        dataset.join("sparse/0"),
+    ] {
+        if dir.join("cameras.txt").is_file() && dir.join("images.txt").is_file() {
+            return Ok(dir);
+        }
+    }
+    Err(InputError::new(
+        dataset,
+        "cameras.txt, images.txt",
+        "expected a COLMAP text model in the folder, sparse/ or sparse/0/",
+    )
+    .into())
+}
+
+/// Reads `cameras.txt` and `images.txt` from `dir`.
+pub fn read(dir: &Path) -> Result<Model> {
+    let read_text = |name: &str| {
+        let path = dir.join(name);
+        std::fs::read_to_string(&path)
+            .map(|t| (path.clone(), t))
+            .map_err(|source| Error::Read { path, source })
+    };
+    let (cameras_path, cameras_text) = read_text("cameras.txt")?;
+    let (images_path, images_text) = read_text("images.txt")?;
+    let cameras = parse_cameras(&cameras_text, &cameras_path)?;
+    let images = parse_images(&images_text, &images_path, &cameras)?;
+    Ok(Model { cameras, images })
+}
+
+/// Lines that are not comments or blank, with their 1-based numbers.
+fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim()))
+        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'))
+}
+
+fn number<T: std::str::FromStr>(
+    field: Option<&str>,
+    file: &Path,
+    line: usize,
+    what: &str,
+) -> Result<T, InputError> {
+    let field = field.ok_or_else(|| {
+        InputError::new(
+            file,
+            format!("line {line}"),
+            format!("expected {what}, found the end of the line"),
+        )
+    })?;
+    field.parse().map_err(|_| {
+        InputError::new(
+            file,
+            format!("line {line}"),
+            format!("expected {what}, found {field:?}"),
+        )
+    })
+}
+
+/// Parses `cameras.txt`.
+pub fn parse_cameras(text: &str, file: &Path) -> Result<BTreeMap<u32, Camera>, InputError> {
+    let mut cameras = BTreeMap::new();
+    for (line, content) in data_lines(text) {
+        let mut fields = content.split_ascii_whitespace();
+        let id: u32 = number(fields.next(), file, line, "CAMERA_ID (an integer)")?;
+        let model_name = fields.next().unwrap_or("");
+        let model = CameraModel::from_name(model_name).ok_or_else(|| {
+            let known: Vec<&str> = CameraModel::ALL.iter().map(|m| m.name()).collect();
+            InputError::new(
+                file,
+                format!("line {line}"),
+                format!(
+                    "expected a camera model ({}), found {model_name:?}",
+                    known.join(", ")
+                ),
+            )
+        })?;
+        let width: u32 = number(fields.next(), file, line, "WIDTH (pixels)")?;
+        let height: u32 = number(fields.next(), file, line, "HEIGHT (pixels)")?;
+        let params: Vec<f64> = fields
+            .map(|f| number(Some(f), file, line, "a camera parameter"))
+            .collect::<Result<_, _>>()?;
+        let err = |expected: String| InputError::new(file, format!("line {line}"), expected);
+        if params.len() != model.parameter_count() {
+            return Err(err(format!(
+                "expected {} parameters for {}, found {}",
+                model.parameter_count(),
+                model.name(),
+                params.len()
+            )));
+        }
+        if width == 0 || height == 0 {
+            return Err(err(format!(
+                "expected a positive image size, found {width} × {height}"
+            )));
+        }
+        if let Some(bad) = params.iter().find(|p| !p.is_finite()) {
+            return Err(err(format!("expected finite parameters, found {bad}")));
+        }
+        let k = Intrinsics::from_colmap(model, width, height, &params);
+        if !(k.fx > 0.0 && k.fy > 0.0) {
+            return Err(err(format!(
+                "expected positive focal lengths, found {} and {}",
+                k.fx, k.fy
+            )));
+        }
+        let camera = Camera {
+            id,
+            model,
+            width,
+            height,
+            params,
+        };
+        if cameras.insert(id, camera).is_some() {
+            return Err(err(format!("expected a new CAMERA_ID, found {id} again")));
+        }
+    }
+    if cameras.is_empty() {
+        return Err(InputError::new(
+            file,
+            "cameras",
+            "expected at least one camera, found none",
+        ));
+    }
+    Ok(cameras)
+}
+
+/// Parses `images.txt`: pairs of lines, the image line and its (ignored) 2D points line.
+/// The points line of the last image may be missing.
+pub fn parse_images(
+    text: &str,
+    file: &Path,
+    cameras: &BTreeMap<u32, Camera>,
+) -> Result<Vec<Image>, InputError> {
+    let mut images: Vec<Image> = Vec::new();
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim()))
+        .filter(|(_, l)| !l.starts_with('#'))
+        .collect();
+    let mut k = 0;
+    while k < lines.len() {
+        let (line, content) = lines[k];
+        if content.is_empty() {
+            // A blank line where an image line is expected: tolerated (trailing blank lines).
+            k += 1;
+            continue;
+        }
+        k += 2; // the image line and its points line
+        let mut fields = content.split_ascii_whitespace();
+        let err = |expected: String| InputError::new(file, format!("line {line}"), expected);
+        let id: u32 = number(fields.next(), file, line, "IMAGE_ID (an integer)")?;
+        let mut q = [0.0f64; 4];
+        for (value, name) in q.iter_mut().zip(["QW", "QX", "QY", "QZ"]) {
+            *value = number(fields.next(), file, line, name)?;
+        }
+        let mut t = [0.0f64; 3];
+        for (value, name) in t.iter_mut().zip(["TX", "TY", "TZ"]) {
+            *value = number(fields.next(), file, line, name)?;
+        }
+        let camera_id: u32 = number(fields.next(), file, line, "CAMERA_ID (an integer)")?;
+        let name = fields.collect::<Vec<_>>().join(" ");
+        if name.is_empty() {
+            return Err(err(
+                "expected NAME after CAMERA_ID, found the end of the line".into(),
+            ));
+        }
+        if q.iter().chain(&t).any(|v| !v.is_finite()) {
+            return Err(err("expected finite QW QX QY QZ TX TY TZ".into()));
+        }
+        let quaternion = DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
+        let norm = quaternion.length();
+        if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+            return Err(err(format!(
+                "expected a unit quaternion QW QX QY QZ, found one of norm {norm}"
+            )));
+        }
+        if !cameras.contains_key(&camera_id) {
+            return Err(err(format!(
+                "expected a CAMERA_ID listed in cameras.txt, found {camera_id}"
+            )));
+        }
+        if images.iter().any(|i| i.id == id || i.name == name) {
+            return Err(err(format!(
+                "expected a new IMAGE_ID and NAME, found {id} {name:?} again"
+            )));
+        }
+        images.push(Image {
+            id,
+            quaternion_wxyz: q,
+            translation: t,
+            camera_id,
+            name,
+        });
+    }
+    if images.is_empty() {
+        return Err(InputError::new(
+            file,
+            "images",
+            "expected at least one image, found none",
+        ));
+    }
+    Ok(images)
+}
+
+/// `cameras.txt` for a model.
+pub fn cameras_text(model: &Model) -> String {
+    let mut out = String::from(
+        "# Camera list with one line of data per camera:\n#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n",
+    );
+    let _ = writeln!(out, "# Number of cameras: {}", model.cameras.len());
+    for c in model.cameras.values() {
+        let _ = write!(out, "{} {} {} {}", c.id, c.model.name(), c.width, c.height);
+        for p in &c.params {
+            let _ = write!(out, " {p}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// `images.txt` for a model (with empty 2D point lines).
+pub fn images_text(model: &Model) -> String {
+    let mut out = String::from(
+        "# Image list with two lines of data per image:\n#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n#   POINTS2D[] as (X, Y, POINT3D_ID)\n",
+    );
+    let _ = writeln!(
+        out,
+        "# Number of images: {}, mean observations per image: 0",
+        model.images.len()
+    );
+    for i in &model.images {
+        let ([qw, qx, qy, qz], [tx, ty, tz]) = (i.quaternion_wxyz, i.translation);
+        let _ = writeln!(
+            out,
+            "{} {qw} {qx} {qy} {qz} {tx} {ty} {tz} {} {}\n",
+            i.id, i.camera_id, i.name
+        );
+    }
+    out
+}
+
+/// Writes `cameras.txt` and `images.txt` into `dir`, each whole or not at all.
+pub fn write(model: &Model, dir: &Path) -> Result<()> {
+    crate::io::write_atomically(&dir.join("cameras.txt"), |w| {
+        w.write_all(cameras_text(model).as_bytes())
+    })?;
+    crate::io::write_atomically(&dir.join("images.txt"), |w| {
+        w.write_all(images_text(model).as_bytes())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAMERAS: &str = "# comment\n1 SIMPLE_RADIAL 800 1200 2395.65 400 600 -0.684122\n2 OPENCV 640 480 700 705 318 243 -0.28 0.07 0.001 -0.0005\n";
+    const IMAGES: &str = "# comment\n1 0.842381 0.215061 0.44459 -0.215599 -2.67344 3.07749 0.697147 1 a.jpg\n213.271 57.3046 -1 210.994 70.689 5\n2 1 0 0 0 0 0 1 2 sub dir/b 2.png\n\n";
+
+    #[test]
+    fn reads_cameras_and_images() {
+        let cameras = parse_cameras(CAMERAS, Path::new("cameras.txt")).unwrap();
+        assert_eq!(cameras[&1].model, CameraModel::SimpleRadial);
+        assert_eq!(cameras[&2].params.len(), 8);
+        let images = parse_images(IMAGES, Path::new("images.txt"), &cameras).unwrap();
+        assert_eq!(images.len(), 2);
+        assert_eq!(images[1].name, "sub dir/b 2.png");
+        assert!((images[0].pose().rotation.length() - 1.0).abs() < 1e-15);
+        assert_eq!(images[1].pose().translation, DVec3::Z);
+    }
+
+    #[test]
+    fn written_models_read_back_unchanged() {
+        let cameras = parse_cameras(CAMERAS, Path::new("c")).unwrap();
+        let images = parse_images(IMAGES, Path::new("i"), &cameras).unwrap();
+        let model = Model { cameras, images };
+        let cameras = parse_cameras(&cameras_text(&model), Path::new("c")).unwrap();
+        let images = parse_images(&images_text(&model), Path::new("i"), &cameras).unwrap();
+        assert_eq!(Model { cameras, images }, model);
+    }
+
+    #[test]
+    fn malformed_models_name_the_line() {
+        let e = parse_cameras("1 FISHEYE 10 10 1 2 3\n", Path::new("cameras.txt"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("cameras.txt: line 1: expected a camera model (SIMPLE_PINHOLE"),
+            "{e}"
+        );
+        let e = parse_cameras("# x\n1 PINHOLE 10 10 1 2 3\n", Path::new("c"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 2: expected 4 parameters for PINHOLE, found 3"),
+            "{e}"
+        );
+        let e = parse_cameras("1 PINHOLE 10 ten 1 2 3 4\n", Path::new("c"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected HEIGHT"), "{e}");
+        let e = parse_cameras("1 PINHOLE 10 10 -1 2 3 4\n", Path::new("c"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected positive focal lengths"), "{e}");
+        let e = parse_cameras("# nothing\n", Path::new("c"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected at least one camera"), "{e}");
+        let cameras = parse_cameras(CAMERAS, Path::new("c")).unwrap();
+        let e = parse_images(
+            "1 0.5 0.5 0.5 0.1 0 0 0 1 a.jpg\n\n",
+            Path::new("images.txt"),
+            &cameras,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("images.txt: line 1: expected a unit quaternion"),
+            "{e}"
+        );
+        let e = parse_images("1 1 0 0 0 0 0 0 9 a.jpg\n\n", Path::new("i"), &cameras)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("expected a CAMERA_ID listed in cameras.txt, found 9"),
+            "{e}"
+        );
+        let e = parse_images("1 1 0 0 0 0 0 0 1\n\n", Path::new("i"), &cameras)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected NAME"), "{e}");
+        let e = parse_images("1 1 0 0 0 0 0\n", Path::new("i"), &cameras)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 1: expected TZ"), "{e}");
+        let e = parse_images(
+            "1 1 0 0 0 0 0 0 1 a\n\n1 1 0 0 0 0 0 0 1 a\n",
+            Path::new("i"),
+            &cameras,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("line 3: expected a new IMAGE_ID"), "{e}");
+    }
+}
