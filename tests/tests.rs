@@ -4,6 +4,7 @@ mod cli;
 mod common;
 mod hard_cases;
 mod properties;
+mod ray_casting;
 mod real_colmap;
 mod real_meshes;
 mod reference;
