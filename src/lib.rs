@@ -28,6 +28,8 @@ pub mod colour;
 pub mod error;
 pub mod geometry;
 pub mod io;
+pub mod project;
+pub mod render;
 pub mod tcf;
 pub mod texture;
 

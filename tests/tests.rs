@@ -8,3 +8,4 @@ mod ray_casting;
 mod real_colmap;
 mod real_meshes;
 mod reference;
+mod render;

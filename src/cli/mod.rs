@@ -2,6 +2,7 @@
 //! library's types before any work starts. Nothing in the library imports this module.
 
 mod eval;
+mod render;
 mod slice;
 
 use std::path::Path;
@@ -41,6 +42,12 @@ pub enum Command {
     /// remaining world axis (increasing to the right), its vertical axis the second
     /// (increasing upwards): for z = c that is x to the right and y up.
     Slice(slice::SliceArgs),
+    /// Render every camera of a scene folder to DIR/<image name>.png (8-bit sRGB).
+    ///
+    /// One ray per pixel through the camera model (lens distortion included), the TCF
+    /// colour at the first hit, and only the effects project.json asks for under
+    /// `photos`: shading, shadows, bump, antialiasing, background.
+    Render(render::RenderArgs),
 }
 
 /// The pattern settings a scene may change, as flags.
@@ -101,5 +108,6 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Eval(args) => eval::run(&args),
         Command::Slice(args) => slice::run(&args),
+        Command::Render(args) => render::run(&args),
     }
 }

@@ -1,0 +1,449 @@
+//! `project.json` (SPEC §5, version 1): the settings of a dataset or scene. Every field is
+//! optional. SPEC fixes `version`, `vein_label`, `fit`, `photos.shading`,
+//! `photos.noise_sigma` and `annotations`; tcf adds the render effects under `photos`
+//! (`shadows`, `bump`, `antialiasing`, `background`) and the pattern settings under
+//! `pattern`. Unknown fields are an error, so typos are caught.
+
+use std::path::Path;
+
+use serde::{Deserialize, Deserializer, Serialize};
+
+use crate::colour::{Rgb, parse_hex};
+use crate::error::{Error, InputError, Result};
+use crate::texture::PatternParams;
+
+/// The project format version this build reads.
+pub const PROJECT_VERSION: u32 = 1;
+
+/// A control-point field a fit may estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[allow(missing_docs)]
+pub enum FitField {
+    Rotation,
+    Scale,
+    Offset,
+    Colour1,
+    Colour2,
+    Turbulence,
+    Position,
+}
+
+/// Lambertian shading by a distant white light (SPEC §5): the linear colour is multiplied
+/// by `ambient + diffuse · max(0, n · direction)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lambert {
+    /// Must be `"lambert"`.
+    #[serde(default = "lambert_model")]
+    pub model: String,
+    /// Ambient term, ≥ 0.
+    #[serde(default = "default_ambient")]
+    pub ambient: f64,
+    /// Diffuse term, ≥ 0.
+    #[serde(default = "default_diffuse")]
+    pub diffuse: f64,
+    /// World direction from the surface towards the light, as written (any non-zero
+    /// length; [`Lambert::light_direction`] normalises it).
+    #[serde(default = "default_direction")]
+    pub direction: [f64; 3],
+}
+
+impl Lambert {
+    /// The unit world vector from the surface towards the light.
+    pub fn light_direction(&self) -> glam::DVec3 {
+        glam::DVec3::from_array(self.direction).normalize()
+    }
+
+    /// The shading factor `ambient + diffuse · max(0, n · l)` for a unit normal `n`.
+    pub fn factor(&self, normal: glam::DVec3) -> f64 {
+        self.ambient + self.diffuse * normal.dot(self.light_direction()).max(0.0)
+    }
+}
+
+fn lambert_model() -> String {
+    "lambert".into()
+}
+fn default_ambient() -> f64 {
+    0.35
+}
+fn default_diffuse() -> f64 {
+    0.65
+}
+fn default_direction() -> [f64; 3] {
+    [0.45, -0.35, 0.82]
+}
+
+impl Default for Lambert {
+    fn default() -> Self {
+        Self {
+            model: lambert_model(),
+            ambient: default_ambient(),
+            diffuse: default_diffuse(),
+            direction: default_direction(),
+        }
+    }
+}
+
+/// How the photographs were taken: the effects a render or simulation includes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Photos {
+    /// `false` (the default: the photographed colour is the TCF colour), `true` (Lambert
+    /// with the defaults) or a [`Lambert`] object.
+    #[serde(
+        deserialize_with = "deserialize_shading",
+        serialize_with = "serialize_shading"
+    )]
+    pub shading: Option<Lambert>,
+    /// Standard deviation of Gaussian sensor noise per channel, linear RGB (simulation).
+    pub noise_sigma: f64,
+    /// Ray-traced shadows of the light (only with shading).
+    pub shadows: bool,
+    /// Bump-mapping strength h in mesh units (SPEC §3.5); 0 is off.
+    pub bump: f64,
+    /// Samples per pixel (rounded down to a square number n², stratified on an n × n grid).
+    pub antialiasing: u32,
+    /// Colour where no surface is hit, sRGB-encoded in [0, 1] (or `"#rrggbb"`).
+    #[serde(deserialize_with = "deserialize_colour")]
+    pub background: Rgb,
+}
+
+impl Default for Photos {
+    fn default() -> Self {
+        Self {
+            shading: None,
+            noise_sigma: 0.0,
+            shadows: false,
+            bump: 0.0,
+            antialiasing: 1,
+            background: [0.0; 3],
+        }
+    }
+}
+
+fn deserialize_shading<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Lambert>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Spec {
+        Flag(bool),
+        Model(Lambert),
+    }
+    match Spec::deserialize(d).map_err(|_| {
+        serde::de::Error::custom("expected false, true or {\"model\": \"lambert\", \"ambient\", \"diffuse\", \"direction\"}")
+    })? {
+        Spec::Flag(false) => Ok(None),
+        Spec::Flag(true) => Ok(Some(Lambert::default())),
+        Spec::Model(m) => Ok(Some(m)),
+    }
+}
+
+fn serialize_shading<S: serde::Serializer>(
+    shading: &Option<Lambert>,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    match shading {
+        None => s.serialize_bool(false),
+        Some(m) => m.serialize(s),
+    }
+}
+
+fn deserialize_colour<'de, D: Deserializer<'de>>(d: D) -> Result<Rgb, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Spec {
+        Triple([f64; 3]),
+        Hex(String),
+    }
+    let expected = "an sRGB colour [r, g, b] with channels in [0, 1], or \"#rrggbb\"";
+    match Spec::deserialize(d).map_err(|_| serde::de::Error::custom(expected))? {
+        Spec::Triple(c) => Ok(c),
+        Spec::Hex(t) => parse_hex(&t)
+            .ok_or_else(|| serde::de::Error::custom(format!("expected {expected}, found {t:?}"))),
+    }
+}
+
+/// How `tcf simulate` draws strokes (SPEC §5). Defaults: jitter 0.5 px, no outliers,
+/// at most 30 strokes per photograph.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Annotations {
+    /// Standard deviation of each vertex's error, pixels.
+    pub jitter_px: f64,
+    /// Share of all strokes that are wrong strokes, in [0, 1].
+    pub outlier_fraction: f64,
+    /// Most strokes per photograph.
+    pub max_strokes: u32,
+}
+
+impl Default for Annotations {
+    fn default() -> Self {
+        Self {
+            jitter_px: 0.5,
+            outlier_fraction: 0.0,
+            max_strokes: 30,
+        }
+    }
+}
+
+/// A project.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Project {
+    /// Format version; only [`PROJECT_VERSION`].
+    pub version: u32,
+    /// Label of vein polylines in the labelme files.
+    pub vein_label: String,
+    /// Control-point fields to fit.
+    pub fit: Vec<FitField>,
+    /// How the photographs were taken.
+    pub photos: Photos,
+    /// How simulated strokes are drawn.
+    pub annotations: Annotations,
+    /// Pattern settings (turbulence octaves, stripe duty and softness).
+    pub pattern: PatternParams,
+}
+
+impl Default for Project {
+    fn default() -> Self {
+        Self {
+            version: PROJECT_VERSION,
+            vein_label: "vein".into(),
+            fit: vec![
+                FitField::Rotation,
+                FitField::Scale,
+                FitField::Colour1,
+                FitField::Colour2,
+            ],
+            photos: Photos::default(),
+            annotations: Annotations::default(),
+            pattern: PatternParams::default(),
+        }
+    }
+}
+
+impl Project {
+    /// Reads `DIR/project.json`, or the defaults where the file is absent.
+    pub fn read_in(dir: &Path) -> Result<Self> {
+        let path = dir.join("project.json");
+        if !path.exists() {
+            return Ok(Self::default());
+        }
+        let text = std::fs::read_to_string(&path).map_err(|source| Error::Read {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(Self::from_json(&text, &path)?)
+    }
+
+    /// Parses and validates; `file` names the source in errors.
+    pub fn from_json(text: &str, file: &Path) -> Result<Self, InputError> {
+        let mut de = serde_json::Deserializer::from_str(text);
+        let project: Project = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let place = if e.path().to_string() == "." {
+                format!("line {}", e.inner().line())
+            } else {
+                format!("{} (line {})", e.path(), e.inner().line())
+            };
+            InputError::new(file, place, e.inner().to_string())
+        })?;
+        de.end()
+            .map_err(|e| InputError::new(file, format!("line {}", e.line()), e.to_string()))?;
+        project.validate(file)?;
+        Ok(project)
+    }
+
+    fn validate(&self, file: &Path) -> Result<(), InputError> {
+        let bad = |place: &str, expected: &str, found: String| {
+            InputError::new(file, place, format!("expected {expected}, found {found}"))
+        };
+        if self.version != PROJECT_VERSION {
+            return Err(bad("version", "1", self.version.to_string()));
+        }
+        let p = &self.photos;
+        if let Some(l) = &p.shading {
+            if l.model != "lambert" {
+                return Err(bad(
+                    "photos.shading.model",
+                    "\"lambert\"",
+                    format!("{:?}", l.model),
+                ));
+            }
+            if !(l.ambient.is_finite() && l.ambient >= 0.0) {
+                return Err(bad(
+                    "photos.shading.ambient",
+                    "a finite number >= 0",
+                    l.ambient.to_string(),
+                ));
+            }
+            if !(l.diffuse.is_finite() && l.diffuse >= 0.0) {
+                return Err(bad(
+                    "photos.shading.diffuse",
+                    "a finite number >= 0",
+                    l.diffuse.to_string(),
+                ));
+            }
+            let d = glam::DVec3::from_array(l.direction);
+            let n = d.length();
+            if !(n.is_finite() && n > 0.0) {
+                return Err(bad(
+                    "photos.shading.direction",
+                    "a non-zero finite vector",
+                    format!("{:?}", l.direction),
+                ));
+            }
+        }
+        if !(p.noise_sigma.is_finite() && p.noise_sigma >= 0.0) {
+            return Err(bad(
+                "photos.noise_sigma",
+                "a finite number >= 0",
+                p.noise_sigma.to_string(),
+            ));
+        }
+        if !(p.bump.is_finite() && p.bump >= 0.0) {
+            return Err(bad(
+                "photos.bump",
+                "a finite length >= 0",
+                p.bump.to_string(),
+            ));
+        }
+        if !(1..=1024).contains(&p.antialiasing) {
+            return Err(bad(
+                "photos.antialiasing",
+                "1 to 1024 samples per pixel",
+                p.antialiasing.to_string(),
+            ));
+        }
+        if let Some(c) = p.background.iter().find(|c| !(0.0..=1.0).contains(*c)) {
+            return Err(bad(
+                "photos.background",
+                "channels in [0, 1]",
+                c.to_string(),
+            ));
+        }
+        let a = &self.annotations;
+        if !(a.jitter_px.is_finite() && a.jitter_px >= 0.0) {
+            return Err(bad(
+                "annotations.jitter_px",
+                "a finite number >= 0",
+                a.jitter_px.to_string(),
+            ));
+        }
+        if !(0.0..=1.0).contains(&a.outlier_fraction) {
+            return Err(bad(
+                "annotations.outlier_fraction",
+                "a share in [0, 1]",
+                a.outlier_fraction.to_string(),
+            ));
+        }
+        let t = &self.pattern;
+        if t.octaves > 32 {
+            return Err(bad("pattern.octaves", "at most 32", t.octaves.to_string()));
+        }
+        if !(t.stripe_duty > 0.0 && t.stripe_duty < 1.0) {
+            return Err(bad(
+                "pattern.stripe_duty",
+                "a number in (0, 1)",
+                t.stripe_duty.to_string(),
+            ));
+        }
+        if !(0.0..1.0).contains(&t.stripe_softness) {
+            return Err(bad(
+                "pattern.stripe_softness",
+                "a number in [0, 1)",
+                t.stripe_softness.to_string(),
+            ));
+        }
+        if self.vein_label.is_empty() {
+            return Err(bad("vein_label", "a non-empty label", "\"\"".into()));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Project, InputError> {
+        Project::from_json(text, Path::new("project.json"))
+    }
+
+    #[test]
+    fn the_spec_example_parses() {
+        let p = parse(
+            r#"{
+              "version": 1,
+              "vein_label": "vein",
+              "fit": ["rotation", "scale", "colour1", "colour2"],
+              "photos": {
+                "shading": { "model": "lambert", "ambient": 0.35, "diffuse": 0.65, "direction": [0.45, -0.35, 0.82] },
+                "noise_sigma": 0.01
+              },
+              "annotations": { "jitter_px": 0.5, "outlier_fraction": 0.1, "max_strokes": 30 }
+            }"#,
+        )
+        .unwrap();
+        let l = p.photos.shading.unwrap();
+        assert!((l.light_direction().length() - 1.0).abs() < 1e-15);
+        assert!((l.factor(l.light_direction()) - 1.0).abs() < 1e-15);
+        assert_eq!(l.factor(-l.light_direction()), 0.35);
+        assert_eq!(p.photos.noise_sigma, 0.01);
+        assert_eq!(p.annotations.outlier_fraction, 0.1);
+    }
+
+    #[test]
+    fn defaults_and_flags() {
+        let p = parse("{}").unwrap();
+        assert_eq!(p, Project::default());
+        assert_eq!(p.photos.shading, None);
+        let p = parse(r##"{"photos": {"shading": true, "background": "#ffffff"}}"##).unwrap();
+        assert_eq!(p.photos.shading, Some(Lambert::default()));
+        assert_eq!(p.photos.background, [1.0; 3]);
+        // Written and read back, unchanged.
+        let text = serde_json::to_string(&p).unwrap();
+        assert_eq!(parse(&text).unwrap(), p);
+    }
+
+    #[test]
+    fn bad_projects_name_the_field() {
+        let cases = [
+            (r#"{"fit": ["rotaton"]}"#, "fit[0]"),
+            (r#"{"photos": {"shadow": true}}"#, "unknown field `shadow`"),
+            (
+                r#"{"photos": {"shading": {"model": "phong"}}}"#,
+                "photos.shading.model: expected \"lambert\"",
+            ),
+            (
+                r#"{"photos": {"shading": {"direction": [0, 0, 0]}}}"#,
+                "photos.shading.direction: expected a non-zero",
+            ),
+            (r#"{"photos": {"shading": 3}}"#, "photos.shading"),
+            (
+                r#"{"photos": {"antialiasing": 0}}"#,
+                "photos.antialiasing: expected 1 to 1024",
+            ),
+            (
+                r#"{"photos": {"noise_sigma": -1}}"#,
+                "photos.noise_sigma: expected a finite number >= 0",
+            ),
+            (
+                r#"{"annotations": {"outlier_fraction": 2}}"#,
+                "annotations.outlier_fraction",
+            ),
+            (r#"{"version": 3}"#, "version: expected 1, found 3"),
+            (
+                r#"{"pattern": {"stripe_duty": 1.5}}"#,
+                "pattern.stripe_duty",
+            ),
+            (r#"{"vein_label": ""}"#, "vein_label"),
+        ];
+        for (text, expected) in cases {
+            let e = parse(text).unwrap_err().to_string();
+            assert!(
+                e.starts_with("project.json: ") && e.contains(expected),
+                "{text}: {e}"
+            );
+        }
+    }
+}

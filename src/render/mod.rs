@@ -1,0 +1,190 @@
+//! Rendering a control set on a mesh seen by calibrated cameras: one ray per pixel (more
+//! with antialiasing) through the camera model, the TCF colour at the first hit, and only
+//! the effects the scene asks for (SPEC §5): Lambert shading, ray-traced shadows, bump
+//! mapping, antialiasing, a background colour. An effect not asked for costs nothing: no
+//! shadow rays without shadows, no TCF gradient without bump mapping.
+//!
+//! Images are linear RGB, row-major from the top-left pixel; pixel (x, y) covers
+//! `[x, x+1) × [y, y+1)` in COLMAP's pixel coordinates, so its centre is (x + ½, y + ½).
+
+pub mod scene;
+
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+
+use crate::colour::{Rgb, rgb_srgb_to_linear};
+use crate::geometry::bvh::{Bvh, Hit, Ray};
+use crate::geometry::camera::PosedCamera;
+use crate::geometry::mesh::Mesh;
+use crate::project::{Lambert, Photos};
+use crate::tcf::{Scratch, Tcf, bump_normal};
+
+pub use scene::Scene;
+
+/// The render effects of a scene, validated (from `project.json` → `photos`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Effects {
+    /// Lambert shading, if asked for.
+    pub shading: Option<Lambert>,
+    /// Shadows of the light (only with shading).
+    pub shadows: bool,
+    /// Bump strength in mesh units; 0 is off.
+    pub bump: f64,
+    /// Samples per pixel along each axis (n × n stratified samples).
+    pub samples_per_axis: u32,
+    /// Background, linear RGB.
+    pub background: Rgb,
+}
+
+impl Effects {
+    /// The effects `photos` asks for.
+    pub fn from_photos(photos: &Photos) -> Self {
+        Self {
+            shading: photos.shading.clone(),
+            shadows: photos.shadows && photos.shading.is_some(),
+            bump: photos.bump,
+            samples_per_axis: f64::from(photos.antialiasing).sqrt().floor().max(1.0) as u32,
+            background: rgb_srgb_to_linear(photos.background),
+        }
+    }
+}
+
+/// Where a ray meets the surface.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfacePoint {
+    /// World position, mesh units.
+    pub position: DVec3,
+    /// Unit geometric normal, turned to face the ray's origin.
+    pub geometric_normal: DVec3,
+    /// Unit shading normal (interpolated), on the same side as the geometric normal.
+    pub shading_normal: DVec3,
+    /// The hit itself.
+    pub hit: Hit,
+}
+
+/// The surface point of a hit along `ray`.
+pub fn surface_point(mesh: &Mesh, ray: &Ray, hit: Hit) -> SurfacePoint {
+    let t = hit.triangle as usize;
+    let [b1, b2] = hit.barycentric;
+    let b0 = 1.0 - b1 - b2;
+    let [a, b, c] = mesh.corners(t);
+    // The barycentric point is more accurate than origin + t·direction far from the camera.
+    let position = a * b0 + b * b1 + c * b2;
+    let mut geometric = mesh.face_normal(t);
+    if geometric.dot(ray.direction) > 0.0 {
+        geometric = -geometric;
+    }
+    let [na, nb, nc] = mesh.normal_triangles[t].map(|i| mesh.normals[i as usize]);
+    let mut shading = (na * b0 + nb * b1 + nc * b2).normalize_or_zero();
+    if shading == DVec3::ZERO {
+        shading = geometric;
+    } else if shading.dot(geometric) < 0.0 {
+        shading = -shading;
+    }
+    SurfacePoint {
+        position,
+        geometric_normal: geometric,
+        shading_normal: shading,
+        hit,
+    }
+}
+
+/// Everything one render needs.
+pub struct Renderer<'a> {
+    /// The mesh.
+    pub mesh: &'a Mesh,
+    /// Its hierarchy.
+    pub bvh: &'a Bvh,
+    /// The texture.
+    pub tcf: &'a Tcf,
+    /// The effects.
+    pub effects: &'a Effects,
+    /// Offset of shadow-ray origins along the normal, mesh units.
+    pub shadow_offset: f64,
+}
+
+impl Renderer<'_> {
+    /// The linear colour seen along a ray.
+    pub fn trace(&self, ray: &Ray, scratch: &mut Scratch) -> Rgb {
+        let Some(hit) = self.bvh.first_hit(ray) else {
+            return self.effects.background;
+        };
+        let surface = surface_point(self.mesh, ray, hit);
+        let (colour, normal) = if self.effects.bump > 0.0 {
+            let e = self.tcf.evaluate_with_gradient(surface.position, scratch);
+            (
+                e.colour,
+                bump_normal(surface.shading_normal, e.value_gradient, self.effects.bump),
+            )
+        } else {
+            (
+                self.tcf.evaluate(surface.position, scratch).colour,
+                surface.shading_normal,
+            )
+        };
+        let Some(lambert) = &self.effects.shading else {
+            return colour;
+        };
+        let light = lambert.light_direction();
+        let lit = normal.dot(light) > 0.0
+            && !(self.effects.shadows
+                && self.bvh.any_hit(&Ray {
+                    origin: surface.position + surface.geometric_normal * self.shadow_offset,
+                    direction: light,
+                    t_min: 0.0,
+                    t_max: f64::INFINITY,
+                }));
+        let factor = if lit {
+            lambert.factor(normal)
+        } else {
+            lambert.ambient
+        };
+        colour.map(|c| c * factor)
+    }
+
+    /// Renders one camera: `width × height` linear colours, row-major from the top left.
+    /// Rows are spread over the rayon pool; `on_row` is called once per finished row.
+    /// Every pixel depends only on its own rays, so the image does not depend on the
+    /// number of threads.
+    pub fn render(&self, camera: &PosedCamera, on_row: impl Fn() + Sync) -> Vec<Rgb> {
+        let (w, h) = (
+            camera.intrinsics.width as usize,
+            camera.intrinsics.height as usize,
+        );
+        let n = self.effects.samples_per_axis;
+        let mut image = vec![[0.0; 3]; w * h];
+        image
+            .par_chunks_mut(w)
+            .enumerate()
+            .for_each_init(Scratch::default, |scratch, (y, row)| {
+                for (x, pixel) in row.iter_mut().enumerate() {
+                    let mut sum = [0.0; 3];
+                    for j in 0..n {
+                        for i in 0..n {
+                            let sub = DVec2::new(
+                                x as f64 + (f64::from(i) + 0.5) / f64::from(n),
+                                y as f64 + (f64::from(j) + 0.5) / f64::from(n),
+                            );
+                            let colour = match camera.ray(sub) {
+                                Some((origin, direction)) => self.trace(
+                                    &Ray {
+                                        origin,
+                                        direction,
+                                        t_min: 0.0,
+                                        t_max: f64::INFINITY,
+                                    },
+                                    scratch,
+                                ),
+                                None => self.effects.background,
+                            };
+                            (0..3).for_each(|c| sum[c] += colour[c]);
+                        }
+                    }
+                    let samples = f64::from(n * n);
+                    *pixel = sum.map(|s| s / samples);
+                }
+                on_row();
+            });
+        image
+    }
+}
