@@ -161,3 +161,88 @@ fn broken_scenes_are_rejected_before_work() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected a mesh file"));
 }
+
+#[test]
+fn shadows_darken_exactly_the_occluded_part() {
+    // A square occluder (half-size 0.5) floats at z = 1 over the plane; the light comes
+    // from (0.6, 0, 0.8), so the plane point P is in shadow where |P.x + 0.75| < 0.5 and
+    // |P.y| < 0.5.
+    let dir = tempfile::tempdir().unwrap();
+    let project = r#"{"photos": {"shading": {"ambient": 0.3, "diffuse": 0.7, "direction": [0.6, 0, 0.8]}, "shadows": true}}"#;
+    write_scene(dir.path(), 50.0, project);
+    std::fs::write(
+        dir.path().join("mesh.obj"),
+        "v -50 -50 0\nv 50 -50 0\nv 50 50 0\nv -50 50 0\nv -0.5 -0.5 1\nv 0.5 -0.5 1\nv 0.5 0.5 1\nv -0.5 0.5 1\nf 1 2 3 4\nf 5 6 7 8\n",
+    )
+    .unwrap();
+    let img = render(dir.path());
+    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
+    let tcf = Tcf::new(&set, PatternParams::default());
+    let mut s = Scratch::default();
+    let (mut shadowed, mut lit) = (0, 0);
+    for (x, y, pixel) in img.enumerate_pixels() {
+        let p = plane_hit(x, y);
+        // Where the camera sees the plane unobstructed (|0.8 P.x| > 0.55 or |0.8 P.y| > 0.55).
+        if (0.8 * p.x).abs() < 0.55 && (0.8 * p.y).abs() < 0.55 {
+            continue;
+        }
+        let factor = if (p.x + 0.75).abs() < 0.45 && p.y.abs() < 0.45 {
+            shadowed += 1;
+            0.3
+        } else if (p.x + 0.75).abs() > 0.55 || p.y.abs() > 0.55 {
+            lit += 1;
+            0.3 + 0.7 * 0.8
+        } else {
+            continue;
+        };
+        let expected = tcf
+            .evaluate(p, &mut s)
+            .colour
+            .map(|c| linear_to_srgb8(c * factor));
+        for c in 0..3 {
+            assert!(
+                (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= 1,
+                "({x}, {y}) at {p}: {pixel:?} vs {expected:?}"
+            );
+        }
+    }
+    assert!(shadowed > 20 && lit > 500, "{shadowed} shadowed, {lit} lit");
+}
+
+#[test]
+fn antialiasing_averages_stratified_samples_and_threads_do_not_matter() {
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path(), 50.0, r#"{"photos": {"antialiasing": 4}}"#);
+    let img = render(dir.path());
+    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
+    let tcf = Tcf::new(&set, PatternParams::default());
+    let mut s = Scratch::default();
+    for (x, y, pixel) in img.enumerate_pixels() {
+        let mut mean = [0.0; 3];
+        for (dx, dy) in [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)] {
+            let (o, d) = camera()
+                .ray(DVec2::new(f64::from(x) + dx, f64::from(y) + dy))
+                .unwrap();
+            let c = tcf.evaluate(o + d * (-o.z / d.z), &mut s).colour;
+            (0..3).for_each(|k| mean[k] += c[k] / 4.0);
+        }
+        for c in 0..3 {
+            assert!(
+                (i32::from(pixel[c]) - i32::from(linear_to_srgb8(mean[c]))).abs() <= 1,
+                "({x}, {y})"
+            );
+        }
+    }
+    // One thread or two: the same bytes.
+    let one = Command::new(TCF)
+        .env("RAYON_NUM_THREADS", "1")
+        .arg("render")
+        .arg(dir.path())
+        .arg("-o")
+        .arg(dir.path().join("one"))
+        .output()
+        .unwrap();
+    assert!(one.status.success());
+    let two = std::fs::read(dir.path().join("out/top.png")).unwrap();
+    assert_eq!(std::fs::read(dir.path().join("one/top.png")).unwrap(), two);
+}
