@@ -16,6 +16,27 @@
 //!             └─ colour (1 − v)c1 + v c2      tcf, colour
 //! ```
 //!
+//! Evaluating a control set at a point:
+//!
+//! ```
+//! use std::path::Path;
+//! use glam::DVec3;
+//! use tcf::tcf::{ControlSet, Scratch, Tcf};
+//! use tcf::texture::PatternParams;
+//!
+//! let set = ControlSet::from_json(
+//!     r#"{"control_points": [{"position": [0, 0, 0], "texture": "sine"}]}"#,
+//!     Path::new("inline"),
+//! )?;
+//! let tcf = Tcf::new(&set, PatternParams::default());
+//! let mut scratch = Scratch::default(); // reuse it from point to point
+//! // On a crest of the sine (x′ = ¼) the value is 1: the colour is colour2, white.
+//! let e = tcf.evaluate(DVec3::new(0.25, 0.0, 0.0), &mut scratch);
+//! assert!((e.value - 1.0).abs() < 1e-15);
+//! assert!((e.colour[0] - 1.0).abs() < 1e-15);
+//! # Ok::<(), tcf::InputError>(())
+//! ```
+//!
 //! Conventions (SPEC §1): lengths in the mesh's units, angles in degrees in files and
 //! radians inside, colours sRGB in files and linear inside, a right-handed world frame.
 
