@@ -246,3 +246,62 @@ fn antialiasing_averages_stratified_samples_and_threads_do_not_matter() {
     let two = std::fs::read(dir.path().join("out/top.png")).unwrap();
     assert_eq!(std::fs::read(dir.path().join("one/top.png")).unwrap(), two);
 }
+
+#[test]
+fn auxiliary_images_show_mask_depth_normals_and_phase() {
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path(), 1.0, "{}");
+    let out = dir.path().join("out");
+    let status = Command::new(TCF)
+        .arg("render")
+        .arg(dir.path())
+        .arg("-o")
+        .arg(&out)
+        .arg("--aux")
+        .arg("mask,depth,normals,phase")
+        .output()
+        .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let mask = image::open(out.join("top.mask.png")).unwrap().to_luma8();
+    let depth = image::open(out.join("top.depth.png")).unwrap().to_luma16();
+    let normals = image::open(out.join("top.normals.png")).unwrap().to_rgb8();
+    let phase = image::open(out.join("top.phase.png")).unwrap().to_luma16();
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("top.aux.json")).unwrap()).unwrap();
+    // The plane is 5 below the camera everywhere: a constant depth.
+    assert!((sidecar["depth"]["range"]["min"].as_f64().unwrap() - 5.0).abs() < 1e-9);
+    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
+    let tcf = Tcf::new(&set, PatternParams::default());
+    let mut s = Scratch::default();
+    let mut hits = 0;
+    for (x, y, m) in mask.enumerate_pixels() {
+        let p = plane_hit(x, y);
+        let inside = p.x.abs() < 0.99 && p.y.abs() < 0.99;
+        let outside = p.x.abs() > 1.01 || p.y.abs() > 1.01;
+        if inside {
+            hits += 1;
+            assert_eq!(m[0], 255);
+            assert_ne!(depth.get_pixel(x, y)[0], 0);
+            assert_eq!(normals.get_pixel(x, y).0, [128, 128, 255]);
+            let phi = tcf.evaluate_with_gradient(p, &mut s).phase.unwrap();
+            let expected = ((phi - phi.floor()) * 65535.0).round();
+            let got = f64::from(phase.get_pixel(x, y)[0]);
+            // frac wraps at 0 ≡ 1.
+            let diff = (got - expected).abs();
+            assert!(
+                diff <= 2.0 || diff >= 65533.0,
+                "({x}, {y}): {got} vs {expected}"
+            );
+        } else if outside {
+            assert_eq!(
+                (m[0], depth.get_pixel(x, y)[0], phase.get_pixel(x, y)[0]),
+                (0, 0, 0)
+            );
+        }
+    }
+    assert!(hits > 100);
+}

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use clap::Args;
+use clap::{Args, ValueEnum};
 use image::{ImageEncoder, codecs::png::PngEncoder};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -25,6 +25,26 @@ pub struct RenderArgs {
     /// Render this control set instead of the scene's controls.json.
     #[arg(long, value_name = "C.json")]
     pub controls: Option<PathBuf>,
+    /// Also write auxiliary images beside each render, from one ray per pixel centre:
+    /// `mask` (<stem>.mask.png, 255 on the object), `depth` (<stem>.depth.png, 16-bit:
+    /// 0 where nothing is hit, else 1–65535 spanning the image's depth range, which
+    /// <stem>.aux.json records), `normals` (<stem>.normals.png, world-frame shading
+    /// normals as (n + 1)/2) and `phase` (<stem>.phase.png, 16-bit frac(φ)).
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "KIND,...")]
+    pub aux: Vec<Aux>,
+}
+
+/// The auxiliary images `tcf render` can write.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Aux {
+    /// Object mask.
+    Mask,
+    /// Camera-frame depth.
+    Depth,
+    /// Shading normals.
+    Normals,
+    /// TCF phase.
+    Phase,
 }
 
 /// The output path of an image: its name under `dir`, with the extension `.png`.
@@ -56,6 +76,109 @@ pub fn write_png(path: &Path, width: u32, height: u32, linear: &[Rgb]) -> Result
             .write_image(&pixels, width, height, image::ExtendedColorType::Rgb8)
             .map_err(std::io::Error::other)
     })
+}
+
+/// `<path without extension>.<kind>.png`.
+fn sibling(path: &Path, kind: &str) -> PathBuf {
+    path.with_extension(format!("{kind}.png"))
+}
+
+/// Writes a grey PNG of 8 or 16 bits per sample (the encoder takes 16-bit samples in
+/// native byte order).
+fn write_grey(path: &Path, width: u32, height: u32, samples: &[u16], sixteen: bool) -> Result<()> {
+    let (bytes, kind): (Vec<u8>, _) = if sixteen {
+        (
+            samples.iter().flat_map(|v| v.to_ne_bytes()).collect(),
+            image::ExtendedColorType::L16,
+        )
+    } else {
+        (
+            samples.iter().map(|&v| v as u8).collect(),
+            image::ExtendedColorType::L8,
+        )
+    };
+    write_atomically(path, |w| {
+        PngEncoder::new(w)
+            .write_image(&bytes, width, height, kind)
+            .map_err(std::io::Error::other)
+    })
+}
+
+/// Writes the auxiliary images asked for, beside the render at `path`.
+fn write_auxiliary(path: &Path, b: &crate::render::AuxiliaryBuffers, kinds: &[Aux]) -> Result<()> {
+    let (w, h) = (b.width, b.height);
+    if kinds.contains(&Aux::Mask) {
+        let mask: Vec<u16> = b
+            .depth
+            .iter()
+            .map(|d| if d.is_some() { 255 } else { 0 })
+            .collect();
+        write_grey(&sibling(path, "mask"), w, h, &mask, false)?;
+    }
+    if kinds.contains(&Aux::Depth) {
+        let (lo, hi) = b
+            .depth
+            .iter()
+            .flatten()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+                (lo.min(*d), hi.max(*d))
+            });
+        let span = if hi > lo { hi - lo } else { 1.0 };
+        let depth: Vec<u16> = b
+            .depth
+            .iter()
+            .map(|d| d.map_or(0, |d| 1 + ((d - lo) / span * 65534.0).round() as u16))
+            .collect();
+        write_grey(&sibling(path, "depth"), w, h, &depth, true)?;
+        let range = if lo.is_finite() {
+            serde_json::json!({"min": lo, "max": hi})
+        } else {
+            serde_json::Value::Null
+        };
+        let sidecar = serde_json::json!({
+            "depth": {
+                "range": range,
+                "units": "mesh units, camera-frame z",
+                "encoding": "16-bit: 0 = no hit; 1 + round((z - min) / (max - min) * 65534)"
+            }
+        });
+        let text = serde_json::to_string_pretty(&sidecar).unwrap_or_default() + "\n";
+        write_atomically(&path.with_extension("aux.json"), |out| {
+            out.write_all(text.as_bytes())
+        })?;
+    }
+    if kinds.contains(&Aux::Normals) {
+        let rgb: Vec<u8> = b
+            .normal
+            .iter()
+            .flat_map(|n| {
+                if *n == glam::DVec3::ZERO {
+                    [0, 0, 0]
+                } else {
+                    n.to_array()
+                        .map(|c| ((c + 1.0) * 0.5 * 255.0).round().clamp(0.0, 255.0) as u8)
+                }
+            })
+            .collect();
+        write_atomically(&sibling(path, "normals"), |out| {
+            PngEncoder::new(out)
+                .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
+                .map_err(std::io::Error::other)
+        })?;
+    }
+    if kinds.contains(&Aux::Phase) {
+        let phase: Vec<u16> = b
+            .phase
+            .iter()
+            .map(|p| {
+                p.map_or(0, |p| {
+                    ((p - p.floor()) * 65535.0).round().min(65535.0) as u16
+                })
+            })
+            .collect();
+        write_grey(&sibling(path, "phase"), w, h, &phase, true)?;
+    }
+    Ok(())
 }
 
 /// Runs `tcf render`.
@@ -93,6 +216,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             camera.intrinsics.height,
             &pixels,
         )?;
+        if !args.aux.is_empty() {
+            let buffers = renderer.auxiliary(&camera, args.aux.contains(&Aux::Phase));
+            write_auxiliary(path, &buffers, &args.aux)?;
+        }
     }
     bar.finish_and_clear();
     Ok(())

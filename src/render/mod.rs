@@ -103,7 +103,66 @@ pub struct Renderer<'a> {
     pub shadow_offset: f64,
 }
 
+/// Per-pixel geometry of one camera, from one ray through each pixel centre: what the
+/// auxiliary images show.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AuxiliaryBuffers {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Camera-frame depth z of the first hit, mesh units (`None`: no hit).
+    pub depth: Vec<Option<f64>>,
+    /// World-frame unit shading normal at the hit (zero where nothing is hit).
+    pub normal: Vec<DVec3>,
+    /// TCF phase at the hit (`None` where nothing is hit or there is no phase).
+    pub phase: Vec<Option<f64>>,
+}
+
 impl Renderer<'_> {
+    /// The auxiliary buffers of one camera; the phase is evaluated only when asked.
+    pub fn auxiliary(&self, camera: &PosedCamera, with_phase: bool) -> AuxiliaryBuffers {
+        let (w, h) = (
+            camera.intrinsics.width as usize,
+            camera.intrinsics.height as usize,
+        );
+        let pixels: Vec<(Option<f64>, DVec3, Option<f64>)> = (0..w * h)
+            .into_par_iter()
+            .map_init(Scratch::default, |scratch, k| {
+                let pixel = DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
+                let Some((origin, direction)) = camera.ray(pixel) else {
+                    return (None, DVec3::ZERO, None);
+                };
+                let ray = Ray {
+                    origin,
+                    direction,
+                    t_min: 0.0,
+                    t_max: f64::INFINITY,
+                };
+                let Some(hit) = self.bvh.first_hit(&ray) else {
+                    return (None, DVec3::ZERO, None);
+                };
+                let surface = surface_point(self.mesh, &ray, hit);
+                let depth = camera.pose.camera_from_world(surface.position).z;
+                let phase = if with_phase {
+                    self.tcf
+                        .evaluate_with_gradient(surface.position, scratch)
+                        .phase
+                } else {
+                    None
+                };
+                (Some(depth), surface.shading_normal, phase)
+            })
+            .collect();
+        AuxiliaryBuffers {
+            width: w as u32,
+            height: h as u32,
+            depth: pixels.iter().map(|p| p.0).collect(),
+            normal: pixels.iter().map(|p| p.1).collect(),
+            phase: pixels.iter().map(|p| p.2).collect(),
+        }
+    }
+
     /// The linear colour seen along a ray.
     pub fn trace(&self, ray: &Ray, scratch: &mut Scratch) -> Rgb {
         let Some(hit) = self.bvh.first_hit(ray) else {
