@@ -197,7 +197,7 @@ impl Bvh {
         while top > 0 {
             top -= 1;
             let node = &self.nodes[stack[top] as usize];
-            if !slab(&node.bounds, ray.origin, inv, ray.t_min, t_max) {
+            if !slab(&node.bounds, ray.origin, inv, negative, ray.t_min, t_max) {
                 continue;
             }
             if node.count > 0 {
@@ -225,20 +225,19 @@ impl Bvh {
     }
 }
 
-/// Ray–box slab test over `(t_min, t_max)`. A zero direction component has an infinite
-/// reciprocal; a ray parallel to a slab and lying on one of its planes makes 0 · ∞ = NaN
-/// there, and counts as inside that slab (so rays along a flat box's face still hit).
-fn slab(b: &Aabb, origin: DVec3, inv: DVec3, t_min: f64, t_max: f64) -> bool {
+/// Ray–box slab test over `(t_min, t_max)`. The near and far planes of each slab are
+/// chosen by the sign of the direction (`negative`), so no per-box min/max is needed. A zero
+/// direction component has an infinite reciprocal; a ray lying on a slab's plane then makes
+/// 0 · ∞ = NaN, which `max`/`min` ignore — the ray counts as inside that slab, so rays
+/// along a flat box's face still hit.
+#[inline]
+fn slab(b: &Aabb, origin: DVec3, inv: DVec3, negative: [bool; 3], t_min: f64, t_max: f64) -> bool {
     let mut enter = t_min;
     let mut exit = t_max;
     for axis in 0..3 {
-        let t0 = (b.min[axis] - origin[axis]) * inv[axis];
-        let t1 = (b.max[axis] - origin[axis]) * inv[axis];
-        if t0.is_nan() || t1.is_nan() {
-            continue;
-        }
-        enter = enter.max(t0.min(t1));
-        exit = exit.min(t0.max(t1));
+        let (near, far) = if negative[axis] { (b.max[axis], b.min[axis]) } else { (b.min[axis], b.max[axis]) };
+        enter = enter.max((near - origin[axis]) * inv[axis]);
+        exit = exit.min((far - origin[axis]) * inv[axis]);
     }
     // Widen the exit by a few ulps so a ray grazing a flat box is not lost to rounding.
     enter <= exit + 4.0 * f64::EPSILON * exit.abs()
