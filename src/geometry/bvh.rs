@@ -49,14 +49,30 @@ impl Aabb {
     }
 }
 
-/// A node: interior (`count == 0`, left child follows it, right child at `offset`) or a
-/// leaf (`count` triangles from `offset` in the tree's triangle order).
+/// A node as built: interior (`count == 0`, left child follows it, right child at
+/// `offset`) or a leaf (`count` triangles from `offset` in the tree's triangle order).
 #[derive(Debug, Clone, Copy)]
 struct Node {
     bounds: Aabb,
     offset: u32,
     count: u32,
     axis: u8,
+}
+
+/// A reference to a subtree with its box: a leaf (`count > 0` triangles from `index` in
+/// tree order) or an interior node (`count == 0`, `index` into `Bvh::inner`).
+#[derive(Debug, Clone, Copy)]
+struct Child {
+    bounds: Aabb,
+    index: u32,
+    count: u32,
+}
+
+/// An interior node for traversal: both children's boxes are stored here, so one fetch
+/// tests both and only boxes that the ray enters are followed.
+#[derive(Debug, Clone, Copy)]
+struct Inner {
+    children: [Child; 2],
 }
 
 /// A ray hit.
@@ -86,7 +102,8 @@ pub struct Ray {
 /// The hierarchy over one mesh.
 #[derive(Debug, Clone)]
 pub struct Bvh {
-    nodes: Vec<Node>,
+    root: Child,
+    inner: Vec<Inner>,
     /// Triangle corners in tree order.
     corners: Vec<[DVec3; 3]>,
     /// Mesh index of each triangle in tree order.
@@ -147,8 +164,19 @@ impl Bvh {
         let mut nodes = Vec::with_capacity(2 * n.max(1));
         build(&mut nodes, &mut order, 0, &boxes, &centroids, 0);
         let corners = order.iter().map(|&t| mesh.corners(t as usize)).collect();
+        let mut inner = Vec::with_capacity(nodes.len() / 2);
+        let root = if n == 0 {
+            Child {
+                bounds: Aabb::EMPTY,
+                index: 0,
+                count: 0,
+            }
+        } else {
+            flatten(&nodes, 0, &mut inner)
+        };
         Self {
-            nodes,
+            root,
+            inner,
             corners,
             ids: order,
         }
@@ -182,56 +210,101 @@ impl Bvh {
         found
     }
 
-    /// Visits the leaves' triangles front to back; `visit(bvh, index, shear, t_max)`
-    /// returns (stop, new t_max).
+    /// Visits the leaves' triangles, nearer boxes first; `visit(bvh, index, shear,
+    /// t_max)` returns (stop, new t_max).
     fn traverse(&self, ray: &Ray, mut visit: impl FnMut(&Bvh, usize, &Shear, f64) -> (bool, f64)) {
-        if self.nodes.is_empty() || self.corners.is_empty() {
+        if self.corners.is_empty() {
             return;
         }
         let shear = Shear::new(ray.direction);
         let inv = ray.direction.recip();
         let negative = [inv.x < 0.0, inv.y < 0.0, inv.z < 0.0];
         let mut t_max = ray.t_max;
+        // Visits a leaf's triangles; true when the visitor asks to stop.
+        let mut leaf = |child: &Child, t_max: &mut f64| {
+            for i in child.index..child.index + child.count {
+                let (stop, t) = visit(self, i as usize, &shear, *t_max);
+                *t_max = t;
+                if stop {
+                    return true;
+                }
+            }
+            false
+        };
+        if slab_entry(&self.root.bounds, ray.origin, inv, negative, ray.t_min, t_max).is_none() {
+            return;
+        }
+        if self.root.count > 0 {
+            leaf(&self.root, &mut t_max);
+            return;
+        }
         let mut stack = [0u32; MAX_DEPTH + 4];
+        stack[0] = self.root.index;
         let mut top = 1;
         while top > 0 {
             top -= 1;
-            let node = &self.nodes[stack[top] as usize];
-            if !slab(&node.bounds, ray.origin, inv, negative, ray.t_min, t_max) {
-                continue;
-            }
-            if node.count > 0 {
-                for i in node.offset..node.offset + node.count {
-                    let (stop, t) = visit(self, i as usize, &shear, t_max);
-                    t_max = t;
-                    if stop {
-                        return;
-                    }
+            let [a, b] = &self.inner[stack[top] as usize].children;
+            let ta = slab_entry(&a.bounds, ray.origin, inv, negative, ray.t_min, t_max);
+            let tb = slab_entry(&b.bounds, ray.origin, inv, negative, ray.t_min, t_max);
+            let (near, far) = match (ta, tb) {
+                (Some(x), Some(y)) if y < x => (Some(b), Some(a)),
+                (Some(_), Some(_)) => (Some(a), Some(b)),
+                (Some(_), None) => (Some(a), None),
+                (None, Some(_)) => (Some(b), None),
+                (None, None) => continue,
+            };
+            // Leaves now, nearer first; interior children onto the stack, far below near.
+            for child in [near, far].into_iter().flatten() {
+                if child.count > 0 && leaf(child, &mut t_max) {
+                    return;
                 }
-            } else {
-                let index = stack[top] as usize;
-                let (left, right) = (index as u32 + 1, node.offset);
-                // Push the far child first so the near one is visited first.
-                let (near, far) = if negative[node.axis as usize] {
-                    (right, left)
-                } else {
-                    (left, right)
-                };
-                stack[top] = far;
-                stack[top + 1] = near;
-                top += 2;
+            }
+            for child in [far, near].into_iter().flatten() {
+                if child.count == 0 {
+                    stack[top] = child.index;
+                    top += 1;
+                }
             }
         }
     }
 }
 
-/// Ray–box slab test over `(t_min, t_max)`. The near and far planes of each slab are
-/// chosen by the sign of the direction (`negative`), so no per-box min/max is needed. A zero
-/// direction component has an infinite reciprocal; a ray lying on a slab's plane then makes
-/// 0 · ∞ = NaN, which `max`/`min` ignore — the ray counts as inside that slab, so rays
-/// along a flat box's face still hit.
+/// The traversal form of the built tree below node `i`.
+fn flatten(nodes: &[Node], i: usize, inner: &mut Vec<Inner>) -> Child {
+    let node = nodes[i];
+    if node.count > 0 {
+        return Child {
+            bounds: node.bounds,
+            index: node.offset,
+            count: node.count,
+        };
+    }
+    let slot = inner.len();
+    inner.push(Inner {
+        children: [Child {
+            bounds: Aabb::EMPTY,
+            index: 0,
+            count: 0,
+        }; 2],
+    });
+    let left = flatten(nodes, i + 1, inner);
+    let right = flatten(nodes, node.offset as usize, inner);
+    inner[slot].children = [left, right];
+    Child {
+        bounds: node.bounds,
+        index: slot as u32,
+        count: 0,
+    }
+}
+
+/// Ray–box slab test over `(t_min, t_max)`: the entry distance if the ray meets the box.
+/// The near and far planes of each slab are chosen by the sign of the direction
+/// (`negative`), so no per-box min/max is needed. A zero direction component has an
+/// infinite reciprocal; a ray lying on a slab's plane then makes 0 · ∞ = NaN, which
+/// `max`/`min` ignore — the ray counts as inside that slab, so rays along a flat box's face
+/// still hit.
 #[inline]
-fn slab(b: &Aabb, origin: DVec3, inv: DVec3, negative: [bool; 3], t_min: f64, t_max: f64) -> bool {
+fn slab_entry(b: &Aabb, origin: DVec3, inv: DVec3, negative: [bool; 3], t_min: f64, t_max: f64) -> Option<f64> {
     let mut enter = t_min;
     let mut exit = t_max;
     for axis in 0..3 {
@@ -240,7 +313,7 @@ fn slab(b: &Aabb, origin: DVec3, inv: DVec3, negative: [bool; 3], t_min: f64, t_
         exit = exit.min((far - origin[axis]) * inv[axis]);
     }
     // Widen the exit by a few ulps so a ray grazing a flat box is not lost to rounding.
-    enter <= exit + 4.0 * f64::EPSILON * exit.abs()
+    (enter <= exit + 4.0 * f64::EPSILON * exit.abs()).then_some(enter)
 }
 
 /// The watertight ray–triangle test: `(t, [b1, b2])` for a hit in `(t_min, t_max)`.
