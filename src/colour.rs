@@ -69,6 +69,27 @@ pub fn parse_hex(text: &str) -> Option<Rgb> {
     Some([channel(0)?, channel(2)?, channel(4)?])
 }
 
+/// Serde helper for a colour in a file: `[r, g, b]` (sRGB-encoded) or `"#rrggbb"`.
+/// Channel ranges are checked by the caller, which knows the field's name.
+pub fn deserialize_colour<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> Result<Rgb, D::Error> {
+    use serde::Deserialize;
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Spec {
+        Triple([f64; 3]),
+        Hex(String),
+    }
+    let expected = "an sRGB colour [r, g, b] with channels in [0, 1], or \"#rrggbb\"";
+    match Spec::deserialize(deserializer).map_err(|_| serde::de::Error::custom(expected))? {
+        Spec::Triple(c) => Ok(c),
+        Spec::Hex(text) => parse_hex(&text).ok_or_else(|| {
+            serde::de::Error::custom(format!("expected {expected}, found {text:?}"))
+        }),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

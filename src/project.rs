@@ -8,8 +8,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::colour::{Rgb, parse_hex};
-use crate::error::{Error, InputError, Result};
+use crate::colour::Rgb;
+use crate::error::{InputError, Result};
 use crate::texture::PatternParams;
 
 /// The project format version this build reads.
@@ -105,7 +105,7 @@ pub struct Photos {
     /// Samples per pixel (rounded down to a square number n², stratified on an n × n grid).
     pub antialiasing: u32,
     /// Colour where no surface is hit, sRGB-encoded in [0, 1] (or `"#rrggbb"`).
-    #[serde(deserialize_with = "deserialize_colour")]
+    #[serde(deserialize_with = "crate::colour::deserialize_colour")]
     pub background: Rgb,
 }
 
@@ -145,21 +145,6 @@ fn serialize_shading<S: serde::Serializer>(
     match shading {
         None => s.serialize_bool(false),
         Some(m) => m.serialize(s),
-    }
-}
-
-fn deserialize_colour<'de, D: Deserializer<'de>>(d: D) -> Result<Rgb, D::Error> {
-    #[derive(Deserialize)]
-    #[serde(untagged)]
-    enum Spec {
-        Triple([f64; 3]),
-        Hex(String),
-    }
-    let expected = "an sRGB colour [r, g, b] with channels in [0, 1], or \"#rrggbb\"";
-    match Spec::deserialize(d).map_err(|_| serde::de::Error::custom(expected))? {
-        Spec::Triple(c) => Ok(c),
-        Spec::Hex(t) => parse_hex(&t)
-            .ok_or_else(|| serde::de::Error::custom(format!("expected {expected}, found {t:?}"))),
     }
 }
 
@@ -229,26 +214,12 @@ impl Project {
         if !path.exists() {
             return Ok(Self::default());
         }
-        let text = std::fs::read_to_string(&path).map_err(|source| Error::Read {
-            path: path.clone(),
-            source,
-        })?;
-        Ok(Self::from_json(&text, &path)?)
+        Ok(Self::from_json(&crate::io::read_text(&path)?, &path)?)
     }
 
     /// Parses and validates; `file` names the source in errors.
     pub fn from_json(text: &str, file: &Path) -> Result<Self, InputError> {
-        let mut de = serde_json::Deserializer::from_str(text);
-        let project: Project = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            let place = if e.path().to_string() == "." {
-                format!("line {}", e.inner().line())
-            } else {
-                format!("{} (line {})", e.path(), e.inner().line())
-            };
-            InputError::new(file, place, e.inner().to_string())
-        })?;
-        de.end()
-            .map_err(|e| InputError::new(file, format!("line {}", e.line()), e.to_string()))?;
+        let project: Project = crate::io::parse_json(text, file)?;
         project.validate(file)?;
         Ok(project)
     }

@@ -231,7 +231,16 @@ impl Bvh {
             }
             false
         };
-        if slab_entry(&self.root.bounds, ray.origin, inv, negative, ray.t_min, t_max).is_none() {
+        if slab_entry(
+            &self.root.bounds,
+            ray.origin,
+            inv,
+            negative,
+            ray.t_min,
+            t_max,
+        )
+        .is_none()
+        {
             return;
         }
         if self.root.count > 0 {
@@ -304,11 +313,22 @@ fn flatten(nodes: &[Node], i: usize, inner: &mut Vec<Inner>) -> Child {
 /// `max`/`min` ignore — the ray counts as inside that slab, so rays along a flat box's face
 /// still hit.
 #[inline]
-fn slab_entry(b: &Aabb, origin: DVec3, inv: DVec3, negative: [bool; 3], t_min: f64, t_max: f64) -> Option<f64> {
+fn slab_entry(
+    b: &Aabb,
+    origin: DVec3,
+    inv: DVec3,
+    negative: [bool; 3],
+    t_min: f64,
+    t_max: f64,
+) -> Option<f64> {
     let mut enter = t_min;
     let mut exit = t_max;
     for axis in 0..3 {
-        let (near, far) = if negative[axis] { (b.max[axis], b.min[axis]) } else { (b.min[axis], b.max[axis]) };
+        let (near, far) = if negative[axis] {
+            (b.max[axis], b.min[axis])
+        } else {
+            (b.min[axis], b.max[axis])
+        };
         enter = enter.max((near - origin[axis]) * inv[axis]);
         exit = exit.min((far - origin[axis]) * inv[axis]);
     }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use glam::{DQuat, DVec3};
 
-use crate::error::{Error, InputError, Result};
+use crate::error::{InputError, Result};
 use crate::geometry::camera::{CameraModel, Intrinsics, Pose, PosedCamera};
 
 /// Largest accepted deviation of a quaternion's norm from 1 (COLMAP writes six
@@ -111,14 +111,11 @@ pub fn find_model_dir(dataset: &Path) -> Result<PathBuf> {
 
 /// Reads `cameras.txt` and `images.txt` from `dir`.
 pub fn read(dir: &Path) -> Result<Model> {
-    let read_text = |name: &str| {
-        let path = dir.join(name);
-        std::fs::read_to_string(&path)
-            .map(|t| (path.clone(), t))
-            .map_err(|source| Error::Read { path, source })
-    };
-    let (cameras_path, cameras_text) = read_text("cameras.txt")?;
-    let (images_path, images_text) = read_text("images.txt")?;
+    let (cameras_path, images_path) = (dir.join("cameras.txt"), dir.join("images.txt"));
+    let (cameras_text, images_text) = (
+        crate::io::read_text(&cameras_path)?,
+        crate::io::read_text(&images_path)?,
+    );
     let cameras = parse_cameras(&cameras_text, &cameras_path)?;
     let images = parse_images(&images_text, &images_path, &cameras)?;
     Ok(Model { cameras, images })

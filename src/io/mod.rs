@@ -10,6 +10,44 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 
+/// Reads a whole file, naming it in the error.
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|source| Error::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Reads a whole text file, naming it in the error.
+pub fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|source| Error::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Parses one JSON document into `T`; a failure names `file`, the JSON path of the bad
+/// value (such as `control_points[2].scale`) and its line, and what was expected.
+pub fn parse_json<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &Path,
+) -> std::result::Result<T, crate::error::InputError> {
+    use crate::error::InputError;
+    let mut de = serde_json::Deserializer::from_str(text);
+    let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let inner = e.inner();
+        let place = if e.path().to_string() == "." {
+            format!("line {}", inner.line())
+        } else {
+            format!("{} (line {})", e.path(), inner.line())
+        };
+        InputError::new(file, place, inner.to_string())
+    })?;
+    de.end()
+        .map_err(|e| InputError::new(file, format!("line {}", e.line()), e.to_string()))?;
+    Ok(value)
+}
+
 /// Reads a mesh by its extension: `.obj` (Wavefront) or `.ply`, case-insensitive.
 pub fn read_mesh(path: &Path) -> Result<crate::geometry::mesh::Mesh> {
     let extension = path

@@ -8,16 +8,12 @@ use std::path::Path;
 
 use glam::DVec3;
 
-use crate::error::{Error, InputError, Result};
+use crate::error::{InputError, Result};
 use crate::geometry::mesh::Mesh;
 
 /// Reads a PLY file.
 pub fn read(path: &Path) -> Result<Mesh> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    Ok(parse(&bytes, path)?)
+    Ok(parse(&crate::io::read_bytes(path)?, path)?)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]

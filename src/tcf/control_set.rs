@@ -6,10 +6,10 @@
 
 use std::path::Path;
 
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
 
-use crate::colour::{Rgb, parse_hex};
-use crate::error::{Error, InputError, Result};
+use crate::colour::Rgb;
+use crate::error::{InputError, Result};
 use crate::texture::TextureKind;
 
 /// The control-set format version this build reads and writes.
@@ -25,10 +25,16 @@ pub struct ControlPoint {
     #[serde(default)]
     pub texture: TextureKind,
     /// First palette colour, sRGB-encoded in [0, 1]; `v = 0` gives this colour.
-    #[serde(default = "black", deserialize_with = "deserialize_colour")]
+    #[serde(
+        default = "black",
+        deserialize_with = "crate::colour::deserialize_colour"
+    )]
     pub colour1: Rgb,
     /// Second palette colour, sRGB-encoded in [0, 1]; `v = 1` gives this colour.
-    #[serde(default = "white", deserialize_with = "deserialize_colour")]
+    #[serde(
+        default = "white",
+        deserialize_with = "crate::colour::deserialize_colour"
+    )]
     pub colour2: Rgb,
     /// Amount of Perlin turbulence, ≥ 0 (dimensionless, in texture-space units).
     #[serde(default)]
@@ -109,47 +115,15 @@ fn default_radius() -> f64 {
     1.0
 }
 
-/// A colour in a file: `[r, g, b]` or `"#rrggbb"`.
-fn deserialize_colour<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Rgb, D::Error> {
-    #[derive(Deserialize)]
-    #[serde(untagged)]
-    enum Spec {
-        Triple([f64; 3]),
-        Hex(String),
-    }
-    let expected = "an sRGB colour [r, g, b] with channels in [0, 1], or \"#rrggbb\"";
-    match Spec::deserialize(deserializer).map_err(|_| serde::de::Error::custom(expected))? {
-        Spec::Triple(c) => Ok(c),
-        Spec::Hex(text) => parse_hex(&text).ok_or_else(|| {
-            serde::de::Error::custom(format!("expected {expected}, found {text:?}"))
-        }),
-    }
-}
-
 impl ControlSet {
     /// Reads and validates a control set from a JSON file.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Ok(Self::from_json(&text, path)?)
+        Ok(Self::from_json(&crate::io::read_text(path)?, path)?)
     }
 
     /// Parses and validates a control set; `file` only names the source in errors.
     pub fn from_json(text: &str, file: &Path) -> Result<Self, InputError> {
-        let mut de = serde_json::Deserializer::from_str(text);
-        let set: ControlSet = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            let inner = e.inner();
-            let place = if e.path().to_string() == "." {
-                format!("line {}", inner.line())
-            } else {
-                format!("{} (line {})", e.path(), inner.line())
-            };
-            InputError::new(file, place, inner.to_string())
-        })?;
-        de.end()
-            .map_err(|e| InputError::new(file, format!("line {}", e.line()), e.to_string()))?;
+        let set: ControlSet = crate::io::parse_json(text, file)?;
         set.validate(file)?;
         Ok(set)
     }
