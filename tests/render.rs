@@ -305,3 +305,42 @@ fn auxiliary_images_show_mask_depth_normals_and_phase() {
     }
     assert!(hits > 100);
 }
+
+#[test]
+fn bump_mapping_tilts_the_shading_normal_by_the_value_gradient() {
+    // One sine point: v = (1 + sin 2πx)/2 on the plane, ∇v = (π cos 2πx, 0, 0). With the
+    // light along +z (ambient 0, diffuse 1) the bent normal normalise(n − h∇v) gives the
+    // factor 1/√(1 + (hπ cos 2πx)²).
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(
+        dir.path(),
+        50.0,
+        r#"{"photos": {"shading": {"ambient": 0, "diffuse": 1, "direction": [0, 0, 1]}, "bump": 0.2}}"#,
+    );
+    let sine = r#"{"control_points": [{"position": [0, 0, 0], "texture": "sine", "colour1": [0.2, 0.2, 0.2], "colour2": [0.9, 0.9, 0.9]}]}"#;
+    std::fs::write(dir.path().join("controls.json"), sine).unwrap();
+    let img = render(dir.path());
+    let set = ControlSet::from_json(sine, Path::new("c")).unwrap();
+    let tcf = Tcf::new(&set, PatternParams::default());
+    let mut s = Scratch::default();
+    let mut tilted = 0;
+    for (x, y, pixel) in img.enumerate_pixels() {
+        let p = plane_hit(x, y);
+        let slope = 0.2 * std::f64::consts::PI * (std::f64::consts::TAU * p.x).cos();
+        let factor = 1.0 / (1.0 + slope * slope).sqrt();
+        if factor < 0.9 {
+            tilted += 1;
+        }
+        let expected = tcf
+            .evaluate(p, &mut s)
+            .colour
+            .map(|c| linear_to_srgb8(c * factor));
+        for c in 0..3 {
+            assert!(
+                (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= 1,
+                "({x}, {y}): {pixel:?} vs {expected:?}"
+            );
+        }
+    }
+    assert!(tilted > 100, "{tilted}");
+}
