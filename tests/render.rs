@@ -344,3 +344,65 @@ fn bump_mapping_tilts_the_shading_normal_by_the_value_gradient() {
     }
     assert!(tilted > 100, "{tilted}");
 }
+
+#[test]
+fn a_sphere_renders_the_tcf_at_its_closed_form_hits() {
+    // A finely tessellated unit sphere at the origin seen by the camera 5 above it: away
+    // from the silhouette, every pixel is the TCF colour at the analytic ray–sphere hit
+    // (the tessellation moves the surface by at most ~2e-4, under one code value here).
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path(), 1.0, "{}");
+    let (rings, segments) = (128u32, 256u32);
+    let mut obj = String::new();
+    for i in 0..=rings {
+        let theta = std::f64::consts::PI * f64::from(i) / f64::from(rings);
+        for j in 0..segments {
+            let phi = std::f64::consts::TAU * f64::from(j) / f64::from(segments);
+            obj += &format!(
+                "v {} {} {}\n",
+                theta.sin() * phi.cos(),
+                theta.sin() * phi.sin(),
+                theta.cos()
+            );
+        }
+    }
+    let index = |i: u32, j: u32| i * segments + j % segments + 1;
+    for i in 0..rings {
+        for j in 0..segments {
+            obj += &format!(
+                "f {} {} {} {}\n",
+                index(i, j),
+                index(i + 1, j),
+                index(i + 1, j + 1),
+                index(i, j + 1)
+            );
+        }
+    }
+    std::fs::write(dir.path().join("mesh.obj"), obj).unwrap();
+    let img = render(dir.path());
+    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
+    let tcf = Tcf::new(&set, PatternParams::default());
+    let mut s = Scratch::default();
+    let mut checked = 0;
+    for (x, y, pixel) in img.enumerate_pixels() {
+        let (o, d) = camera()
+            .ray(DVec2::new(f64::from(x) + 0.5, f64::from(y) + 0.5))
+            .unwrap();
+        // |o + t d| = 1: t² + 2(o·d)t + |o|² − 1 = 0 (d is unit).
+        let b = o.dot(d);
+        let disc = b * b - (o.length_squared() - 1.0);
+        if disc < 0.05 {
+            continue; // a miss, or too close to the silhouette
+        }
+        let p = o + d * (-b - disc.sqrt());
+        let expected = tcf.evaluate(p, &mut s).colour.map(linear_to_srgb8);
+        for c in 0..3 {
+            assert!(
+                (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= 2,
+                "({x}, {y}) at {p}: {pixel:?} vs {expected:?}"
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked > 50, "{checked}");
+}
