@@ -6,6 +6,7 @@ mod hard_cases;
 mod properties;
 mod ray_casting;
 mod real_colmap;
+mod real_labelme;
 mod real_meshes;
 mod reference;
 mod render;

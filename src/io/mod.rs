@@ -1,6 +1,7 @@
 //! Files at the boundary: every reader and writer of tcf lives here.
 
 pub mod colmap;
+pub mod labelme;
 pub mod obj;
 pub mod ply;
 pub mod points;
