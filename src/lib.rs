@@ -51,6 +51,7 @@ pub mod geometry;
 pub mod io;
 pub mod project;
 pub mod render;
+pub mod simulate;
 pub mod tcf;
 pub mod texture;
 

@@ -96,8 +96,20 @@ pub struct Photos {
         serialize_with = "serialize_shading"
     )]
     pub shading: Option<Lambert>,
-    /// Standard deviation of Gaussian sensor noise per channel, linear RGB (simulation).
+    /// Standard deviation of Gaussian sensor (read) noise per channel, linear RGB,
+    /// added before clipping (simulation).
     pub noise_sigma: f64,
+    /// Shot noise: photo-electrons at full scale (linear 1.0); the variance of a value v
+    /// is v / `shot_noise_photons`. 0 is off (simulation).
+    pub shot_noise_photons: f64,
+    /// Optical blur: standard deviation of a Gaussian point spread, pixels; 0 is off
+    /// (simulation).
+    pub blur_px: f64,
+    /// Vignetting: the share of light lost at the image corner farthest from the principal
+    /// point, falling off as the squared distance, in [0, 1); 0 is off (simulation).
+    pub vignetting: f64,
+    /// Exposure in stops: linear values are multiplied by 2^exposure_ev (simulation).
+    pub exposure_ev: f64,
     /// Ray-traced shadows of the light (only with shading).
     pub shadows: bool,
     /// Bump-mapping strength h in mesh units (SPEC §3.5); 0 is off.
@@ -114,6 +126,10 @@ impl Default for Photos {
         Self {
             shading: None,
             noise_sigma: 0.0,
+            shot_noise_photons: 0.0,
+            blur_px: 0.0,
+            vignetting: 0.0,
+            exposure_ev: 0.0,
             shadows: false,
             bump: 0.0,
             antialiasing: 1,
@@ -269,6 +285,34 @@ impl Project {
                 "photos.noise_sigma",
                 "a finite number >= 0",
                 p.noise_sigma.to_string(),
+            ));
+        }
+        if !(p.shot_noise_photons.is_finite() && p.shot_noise_photons >= 0.0) {
+            return Err(bad(
+                "photos.shot_noise_photons",
+                "a finite number >= 0",
+                p.shot_noise_photons.to_string(),
+            ));
+        }
+        if !(p.blur_px.is_finite() && (0.0..=100.0).contains(&p.blur_px)) {
+            return Err(bad(
+                "photos.blur_px",
+                "a blur of 0 to 100 pixels",
+                p.blur_px.to_string(),
+            ));
+        }
+        if !(0.0..1.0).contains(&p.vignetting) {
+            return Err(bad(
+                "photos.vignetting",
+                "a share in [0, 1)",
+                p.vignetting.to_string(),
+            ));
+        }
+        if !(p.exposure_ev.is_finite() && p.exposure_ev.abs() <= 20.0) {
+            return Err(bad(
+                "photos.exposure_ev",
+                "an exposure of -20 to 20 stops",
+                p.exposure_ev.to_string(),
             ));
         }
         if !(p.bump.is_finite() && p.bump >= 0.0) {

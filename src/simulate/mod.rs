@@ -1,0 +1,4 @@
+//! Synthetic datasets: photographs and annotations made from a known control set.
+
+pub mod camera_effects;
+pub mod random;
