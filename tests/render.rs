@@ -50,6 +50,37 @@ fn camera() -> PosedCamera {
     }
 }
 
+/// Runs `tcf render DIR -o DIR/<out> ARGS…` (with `env` set), returning its output.
+fn run_render(dir: &Path, out: &str, args: &[&str], env: &[(&str, &str)]) -> std::process::Output {
+    Command::new(TCF)
+        .envs(env.iter().copied())
+        .arg("render")
+        .arg(dir)
+        .arg("-o")
+        .arg(dir.join(out))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// The TCF of a control set's JSON, with the default pattern settings.
+fn tcf_of(controls: &str) -> Tcf {
+    Tcf::new(
+        &ControlSet::from_json(controls, Path::new("c")).unwrap(),
+        PatternParams::default(),
+    )
+}
+
+/// Asserts each channel of a pixel within `tolerance` code values of `expected`.
+fn assert_pixel(pixel: &image::Rgb<u8>, expected: &[u8; 3], tolerance: i32, place: &str) {
+    for c in 0..3 {
+        assert!(
+            (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= tolerance,
+            "{place}: {pixel:?} vs {expected:?}"
+        );
+    }
+}
+
 fn render(dir: &Path) -> image::RgbImage {
     let out = dir.join("out");
     let status = Command::new(TCF)
@@ -82,8 +113,7 @@ fn a_plane_renders_the_tcf_at_every_hit() {
     write_scene(dir.path(), 50.0, "{}");
     let img = render(dir.path());
     assert_eq!(img.dimensions(), (64, 48));
-    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
-    let tcf = Tcf::new(&set, PatternParams::default());
+    let tcf = tcf_of(CONTROLS);
     let mut s = Scratch::default();
     for (x, y, pixel) in img.enumerate_pixels() {
         let colour = tcf.evaluate(plane_hit(x, y), &mut s).colour;
@@ -105,8 +135,7 @@ fn lambert_shading_and_background() {
     let project = r##"{"photos": {"shading": {"model": "lambert", "ambient": 0.2, "diffuse": 0.8, "direction": [0, 0.6, 0.8]}, "background": "#336699", "shadows": true}}"##;
     write_scene(dir.path(), 1.0, project);
     let img = render(dir.path());
-    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
-    let tcf = Tcf::new(&set, PatternParams::default());
+    let tcf = tcf_of(CONTROLS);
     let mut s = Scratch::default();
     let mut hits = 0;
     for (x, y, pixel) in img.enumerate_pixels() {
@@ -122,12 +151,7 @@ fn lambert_shading_and_background() {
         } else {
             continue; // the square's edge crosses this pixel
         };
-        for c in 0..3 {
-            assert!(
-                (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= 1,
-                "({x}, {y}): {pixel:?} vs {expected:?}"
-            );
-        }
+        assert_pixel(pixel, &expected, 1, &format!("({x}, {y})"));
     }
     assert!(hits > 100);
 }
@@ -136,13 +160,7 @@ fn lambert_shading_and_background() {
 fn broken_scenes_are_rejected_before_work() {
     let dir = tempfile::tempdir().unwrap();
     write_scene(dir.path(), 1.0, r#"{"photos": {"antialiasing": 0}}"#);
-    let out = Command::new(TCF)
-        .arg("render")
-        .arg(dir.path())
-        .arg("-o")
-        .arg(dir.path().join("out"))
-        .output()
-        .unwrap();
+    let out = run_render(dir.path(), "out", &[], &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("photos.antialiasing"));
     assert!(
@@ -151,13 +169,7 @@ fn broken_scenes_are_rejected_before_work() {
     );
     std::fs::remove_file(dir.path().join("mesh.obj")).unwrap();
     std::fs::write(dir.path().join("project.json"), "{}").unwrap();
-    let out = Command::new(TCF)
-        .arg("render")
-        .arg(dir.path())
-        .arg("-o")
-        .arg(dir.path().join("out"))
-        .output()
-        .unwrap();
+    let out = run_render(dir.path(), "out", &[], &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected a mesh file"));
 }
@@ -176,8 +188,7 @@ fn shadows_darken_exactly_the_occluded_part() {
     )
     .unwrap();
     let img = render(dir.path());
-    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
-    let tcf = Tcf::new(&set, PatternParams::default());
+    let tcf = tcf_of(CONTROLS);
     let mut s = Scratch::default();
     let (mut shadowed, mut lit) = (0, 0);
     for (x, y, pixel) in img.enumerate_pixels() {
@@ -199,12 +210,7 @@ fn shadows_darken_exactly_the_occluded_part() {
             .evaluate(p, &mut s)
             .colour
             .map(|c| linear_to_srgb8(c * factor));
-        for c in 0..3 {
-            assert!(
-                (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= 1,
-                "({x}, {y}) at {p}: {pixel:?} vs {expected:?}"
-            );
-        }
+        assert_pixel(pixel, &expected, 1, &format!("({x}, {y}) at {p}"));
     }
     assert!(shadowed > 20 && lit > 500, "{shadowed} shadowed, {lit} lit");
 }
@@ -214,8 +220,7 @@ fn antialiasing_averages_stratified_samples_and_threads_do_not_matter() {
     let dir = tempfile::tempdir().unwrap();
     write_scene(dir.path(), 50.0, r#"{"photos": {"antialiasing": 4}}"#);
     let img = render(dir.path());
-    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
-    let tcf = Tcf::new(&set, PatternParams::default());
+    let tcf = tcf_of(CONTROLS);
     let mut s = Scratch::default();
     for (x, y, pixel) in img.enumerate_pixels() {
         let mut mean = [0.0; 3];
@@ -234,14 +239,7 @@ fn antialiasing_averages_stratified_samples_and_threads_do_not_matter() {
         }
     }
     // One thread or two: the same bytes.
-    let one = Command::new(TCF)
-        .env("RAYON_NUM_THREADS", "1")
-        .arg("render")
-        .arg(dir.path())
-        .arg("-o")
-        .arg(dir.path().join("one"))
-        .output()
-        .unwrap();
+    let one = run_render(dir.path(), "one", &[], &[("RAYON_NUM_THREADS", "1")]);
     assert!(one.status.success());
     let two = std::fs::read(dir.path().join("out/top.png")).unwrap();
     assert_eq!(std::fs::read(dir.path().join("one/top.png")).unwrap(), two);
@@ -252,15 +250,12 @@ fn auxiliary_images_show_mask_depth_normals_and_phase() {
     let dir = tempfile::tempdir().unwrap();
     write_scene(dir.path(), 1.0, "{}");
     let out = dir.path().join("out");
-    let status = Command::new(TCF)
-        .arg("render")
-        .arg(dir.path())
-        .arg("-o")
-        .arg(&out)
-        .arg("--aux")
-        .arg("mask,depth,normals,phase")
-        .output()
-        .unwrap();
+    let status = run_render(
+        dir.path(),
+        "out",
+        &["--aux", "mask,depth,normals,phase"],
+        &[],
+    );
     assert!(
         status.status.success(),
         "{}",
@@ -274,8 +269,7 @@ fn auxiliary_images_show_mask_depth_normals_and_phase() {
         serde_json::from_str(&std::fs::read_to_string(out.join("top.aux.json")).unwrap()).unwrap();
     // The plane is 5 below the camera everywhere: a constant depth.
     assert!((sidecar["depth"]["range"]["min"].as_f64().unwrap() - 5.0).abs() < 1e-9);
-    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
-    let tcf = Tcf::new(&set, PatternParams::default());
+    let tcf = tcf_of(CONTROLS);
     let mut s = Scratch::default();
     let mut hits = 0;
     for (x, y, m) in mask.enumerate_pixels() {
@@ -320,8 +314,7 @@ fn bump_mapping_tilts_the_shading_normal_by_the_value_gradient() {
     let sine = r#"{"control_points": [{"position": [0, 0, 0], "texture": "sine", "colour1": [0.2, 0.2, 0.2], "colour2": [0.9, 0.9, 0.9]}]}"#;
     std::fs::write(dir.path().join("controls.json"), sine).unwrap();
     let img = render(dir.path());
-    let set = ControlSet::from_json(sine, Path::new("c")).unwrap();
-    let tcf = Tcf::new(&set, PatternParams::default());
+    let tcf = tcf_of(sine);
     let mut s = Scratch::default();
     let mut tilted = 0;
     for (x, y, pixel) in img.enumerate_pixels() {
@@ -335,12 +328,7 @@ fn bump_mapping_tilts_the_shading_normal_by_the_value_gradient() {
             .evaluate(p, &mut s)
             .colour
             .map(|c| linear_to_srgb8(c * factor));
-        for c in 0..3 {
-            assert!(
-                (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= 1,
-                "({x}, {y}): {pixel:?} vs {expected:?}"
-            );
-        }
+        assert_pixel(pixel, &expected, 1, &format!("({x}, {y})"));
     }
     assert!(tilted > 100, "{tilted}");
 }
@@ -380,8 +368,7 @@ fn a_sphere_renders_the_tcf_at_its_closed_form_hits() {
     }
     std::fs::write(dir.path().join("mesh.obj"), obj).unwrap();
     let img = render(dir.path());
-    let set = ControlSet::from_json(CONTROLS, Path::new("c")).unwrap();
-    let tcf = Tcf::new(&set, PatternParams::default());
+    let tcf = tcf_of(CONTROLS);
     let mut s = Scratch::default();
     let mut checked = 0;
     for (x, y, pixel) in img.enumerate_pixels() {
@@ -396,12 +383,7 @@ fn a_sphere_renders_the_tcf_at_its_closed_form_hits() {
         }
         let p = o + d * (-b - disc.sqrt());
         let expected = tcf.evaluate(p, &mut s).colour.map(linear_to_srgb8);
-        for c in 0..3 {
-            assert!(
-                (i32::from(pixel[c]) - i32::from(expected[c])).abs() <= 2,
-                "({x}, {y}) at {p}: {pixel:?} vs {expected:?}"
-            );
-        }
+        assert_pixel(pixel, &expected, 2, &format!("({x}, {y}) at {p}"));
         checked += 1;
     }
     assert!(checked > 50, "{checked}");
