@@ -167,6 +167,10 @@ pub type Scratch = WeightScratch;
 
 impl Tcf {
     /// Compiles a validated control set with the given pattern settings.
+    ///
+    /// # Panics
+    /// If the set has no control points ([`ControlSet::validate`] rejects such sets, and
+    /// every reader validates).
     pub fn new(set: &ControlSet, params: PatternParams) -> Self {
         let points = &set.control_points;
         let n = points.len();
