@@ -49,6 +49,7 @@ pub mod colour;
 pub mod error;
 pub mod geometry;
 pub mod io;
+pub mod observe;
 pub mod project;
 pub mod render;
 pub mod simulate;

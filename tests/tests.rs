@@ -3,6 +3,7 @@
 mod cli;
 mod common;
 mod hard_cases;
+mod observe;
 mod properties;
 mod ray_casting;
 mod real_colmap;
