@@ -16,8 +16,8 @@ use crate::texture::PatternParams;
 /// tcf: the texture control function of Papaioannou, Theoharis and Boehm (1998).
 ///
 /// Control points placed on an object say how a procedural texture (sine, checker, marble,
-/// wood, stripes) behaves there; tcf interpolates them everywhere else, renders the result
-/// and fits control points to photographs of real stone.
+/// wood, stripes) behaves there; tcf interpolates them everywhere else and renders the
+/// result on meshes seen by calibrated (COLMAP) cameras.
 #[derive(Debug, Parser)]
 #[command(name = "tcf", version, about, long_about)]
 pub struct Cli {
