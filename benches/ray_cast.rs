@@ -120,13 +120,7 @@ fn bench(c: &mut Criterion) {
     .expect("valid");
     let tcf = Tcf::new(&controls, PatternParams::default());
     let effects = Effects::from_photos(&Photos::default());
-    let renderer = Renderer {
-        mesh: &mesh,
-        bvh: &bvh,
-        tcf: &tcf,
-        effects: &effects,
-        shadow_offset: 1e-7,
-    };
+    let renderer = Renderer::new(&mesh, &bvh, &tcf, &effects);
     let mut group = c.benchmark_group("render");
     group.sample_size(10);
     group.throughput(Throughput::Elements(rays.len() as u64));

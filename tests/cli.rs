@@ -30,6 +30,19 @@ fn run(args: &[&str], stdin: Option<&str>) -> Output {
     output
 }
 
+/// `tcf eval --controls CONTROLS --points - EXTRA…` with `stdin` as the points.
+fn eval_stdin(controls: &Path, extra: &[&str], stdin: &str) -> Output {
+    let mut args = vec![
+        "eval",
+        "--controls",
+        controls.to_str().unwrap(),
+        "--points",
+        "-",
+    ];
+    args.extend_from_slice(extra);
+    run(&args, Some(stdin))
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).unwrap();
@@ -78,17 +91,7 @@ fn eval_streams_standard_input_and_weights() {
         "c.json",
         r#"{"order": 1, "control_points": [{"position": [0, 0, 0]}, {"position": [2, 0, 0]}]}"#,
     );
-    let out = run(
-        &[
-            "eval",
-            "--controls",
-            controls.to_str().unwrap(),
-            "--points",
-            "-",
-            "--weights",
-        ],
-        Some("0,0,0\n1,0,0\n"),
-    );
+    let out = eval_stdin(&controls, &["--weights"], "0,0,0\n1,0,0\n");
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
@@ -108,16 +111,7 @@ fn eval_streams_standard_input_and_weights() {
 fn eval_reports_bad_rows_by_line() {
     let dir = tempfile::tempdir().unwrap();
     let controls = write(dir.path(), "c.json", SINE);
-    let out = run(
-        &[
-            "eval",
-            "--controls",
-            controls.to_str().unwrap(),
-            "--points",
-            "-",
-        ],
-        Some("1,2,3\n\n4,5\n"),
-    );
+    let out = eval_stdin(&controls, &[], "1,2,3\n\n4,5\n");
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(
@@ -134,16 +128,7 @@ fn bad_control_sets_exit_2_naming_file_and_field() {
         "bad.json",
         r#"{"control_points": [{"position": [0, 0, 0], "scale": [1, -1, 1]}]}"#,
     );
-    let out = run(
-        &[
-            "eval",
-            "--controls",
-            controls.to_str().unwrap(),
-            "--points",
-            "-",
-        ],
-        Some("0,0,0\n"),
-    );
+    let out = eval_stdin(&controls, &[], "0,0,0\n");
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(
@@ -154,16 +139,7 @@ fn bad_control_sets_exit_2_naming_file_and_field() {
     );
     assert!(out.stdout.is_empty());
     let missing = dir.path().join("missing.json");
-    let out = run(
-        &[
-            "eval",
-            "--controls",
-            missing.to_str().unwrap(),
-            "--points",
-            "-",
-        ],
-        Some(""),
-    );
+    let out = eval_stdin(&missing, &[], "");
     assert_eq!(out.status.code(), Some(2));
     assert!(
         String::from_utf8(out.stderr)
@@ -243,16 +219,7 @@ fn eval_streams_many_blocks_in_order() {
     let rows: String = (0..200_003)
         .map(|i| format!("{},{},0\n", f64::from(i) * 1e-3, i % 7))
         .collect();
-    let out = run(
-        &[
-            "eval",
-            "--controls",
-            controls.to_str().unwrap(),
-            "--points",
-            "-",
-        ],
-        Some(&rows),
-    );
+    let out = eval_stdin(&controls, &[], &rows);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(text.lines().count(), 200_004);

@@ -81,13 +81,7 @@ fn image_gradients_match_differences_in_pixels() {
 fn traced_crests_refine_onto_the_exact_crest() {
     let (mesh, bvh, tcf, camera) = setup();
     let effects = Effects::from_photos(&Photos::default());
-    let renderer = Renderer {
-        mesh: &mesh,
-        bvh: &bvh,
-        tcf: &tcf,
-        effects: &effects,
-        shadow_offset: 1e-7,
-    };
+    let renderer = Renderer::new(&mesh, &bvh, &tcf, &effects);
     let aux = renderer.auxiliary(&camera, true);
     let lines = tcf::simulate::crests::trace(&aux.phase, 96, 72, 0.25);
     assert!(!lines.is_empty());

@@ -119,6 +119,29 @@ pub struct AuxiliaryBuffers {
     pub phase: Vec<Option<f64>>,
 }
 
+/// Shadow rays start this far off the surface, relative to the mesh's size: far above
+/// rounding (1e-16) and far below any feature a photograph resolves.
+const SHADOW_OFFSET_RELATIVE: f64 = 1e-7;
+
+impl<'a> Renderer<'a> {
+    /// A renderer of `mesh` (with its hierarchy `bvh`) textured by `tcf`, with the shadow
+    /// offset derived from the mesh's size.
+    pub fn new(mesh: &'a Mesh, bvh: &'a Bvh, tcf: &'a Tcf, effects: &'a Effects) -> Self {
+        let (lo, hi) = mesh.bounds();
+        // The box diagonal, but never below rounding of the coordinates themselves.
+        let size = (hi - lo)
+            .length()
+            .max(lo.abs().max(hi.abs()).max_element() * 1e-9);
+        Self {
+            mesh,
+            bvh,
+            tcf,
+            effects,
+            shadow_offset: SHADOW_OFFSET_RELATIVE * size,
+        }
+    }
+}
+
 impl Renderer<'_> {
     /// The auxiliary buffers of one camera; the phase is evaluated only when asked.
     pub fn auxiliary(&self, camera: &PosedCamera, with_phase: bool) -> AuxiliaryBuffers {

@@ -12,10 +12,6 @@ use crate::tcf::{ControlSet, Tcf};
 
 use super::{Effects, Renderer};
 
-/// Shadow rays start this far off the surface, relative to the mesh's size: far above
-/// rounding (1e-16) and far below any feature a photograph resolves.
-const SHADOW_OFFSET_RELATIVE: f64 = 1e-7;
-
 /// A loaded scene.
 pub struct Scene {
     /// The folder.
@@ -85,16 +81,6 @@ impl Scene {
 
     /// The renderer of this scene.
     pub fn renderer(&self) -> Renderer<'_> {
-        let (lo, hi) = self.mesh.bounds();
-        let size = (hi - lo)
-            .length()
-            .max(lo.abs().max(hi.abs()).max_element() * 1e-9);
-        Renderer {
-            mesh: &self.mesh,
-            bvh: &self.bvh,
-            tcf: &self.tcf,
-            effects: &self.effects,
-            shadow_offset: SHADOW_OFFSET_RELATIVE * size,
-        }
+        Renderer::new(&self.mesh, &self.bvh, &self.tcf, &self.effects)
     }
 }
