@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Writes the example scene folders of the paper's figures under data/examples/scenes/.
+"""Writes the scene folders: the paper's figures under data/examples/scenes/ (for
+`tcf render`) and the round-trip scenes under data/scenes/ (for `tcf simulate`).
 
 Each folder gets mesh.obj (generated here), cameras.txt and images.txt (look-at cameras),
 controls.json and project.json. Standard library only; run from the repository root:
@@ -11,6 +12,7 @@ import math
 import os
 
 ROOT = os.path.join("data", "examples", "scenes")
+SIMULATION_ROOT = os.path.join("data", "scenes")
 
 
 def normalize(v):
@@ -49,10 +51,14 @@ def look_at(centre, target, up=(0, 0, 1)):
     return quaternion(r), t
 
 
-def write_cameras(folder, views, width=480, height=360, focal=520.0):
+def write_cameras(folder, views, width=480, height=360, focal=520.0, k1=None):
+    """One camera for every view: PINHOLE, or SIMPLE_RADIAL with distortion k1."""
     with open(os.path.join(folder, "cameras.txt"), "w") as f:
         f.write("# CAMERA_ID MODEL WIDTH HEIGHT PARAMS[]\n")
-        f.write(f"1 PINHOLE {width} {height} {focal} {focal} {width / 2} {height / 2}\n")
+        if k1 is None:
+            f.write(f"1 PINHOLE {width} {height} {focal} {focal} {width / 2} {height / 2}\n")
+        else:
+            f.write(f"1 SIMPLE_RADIAL {width} {height} {focal} {width / 2} {height / 2} {k1}\n")
     with open(os.path.join(folder, "images.txt"), "w") as f:
         f.write("# IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME\n")
         for i, (name, centre, target, *up) in enumerate(views, 1):
@@ -90,12 +96,12 @@ def box(lo, hi):
     return v, f
 
 
-def scene(name, mesh, views, controls, project=None):
-    folder = os.path.join(ROOT, name)
+def scene(name, mesh, views, controls, project=None, root=ROOT, camera=None):
+    folder = os.path.join(root, name)
     os.makedirs(folder, exist_ok=True)
     if mesh is not None:
         write_obj(folder, *mesh)
-    write_cameras(folder, views)
+    write_cameras(folder, views, **(camera or {}))
     with open(os.path.join(folder, "controls.json"), "w") as f:
         json.dump({"version": 1, **controls}, f, indent=2)
         f.write("\n")
@@ -177,6 +183,91 @@ def main():
               marble([0, -60, -150], [0, -20, -40], [60, 60, 60], 0.3, "#ebe4d6", "#6a5f52"),
               marble([100, 0, 0], [15, 0, 80], [35, 35, 35], 0.6, "#f1ede6", "#4f4b48"),
               marble([-100, 20, 50], [0, 30, 0], [50, 50, 50], 0.4, "#ece6dd", "#75695c")]}, lit)
+
+    simulation_scenes()
+
+
+def ring(name, radius, height, count, elevation, suffix=".png"):
+    """`count` views on a circle around the z axis, looking at (0, 0, height / 2)."""
+    views = []
+    for i in range(count):
+        a = 2 * math.pi * (i + 0.25) / count
+        centre = (radius * math.cos(a), radius * math.sin(a), height / 2 + elevation)
+        views.append((f"{name}_{i:02d}{suffix}", centre, (0, 0, height / 2)))
+    return views
+
+
+def simulation_scenes():
+    """The round-trip scenes of `tcf simulate` (data/scenes/): a column drum in marble, a slab
+    in wood, a sphere in sine, a slab with a winding past 360 degrees, and a real scan."""
+    photo = {"shading": {"model": "lambert", "ambient": 0.4, "diffuse": 0.6, "direction": [0.3, -0.5, 0.81]},
+             "noise_sigma": 0.01, "antialiasing": 4, "background": "#1c1f24"}
+    camera = {"width": 640, "height": 480, "focal": 620.0}
+    point = lambda p, texture, rot, scale, c1, c2, t=0.0: {
+        "position": p, "texture": texture, "rotation": rot, "scale": [scale] * 3,
+        "turbulence": t, "colour1": c1, "colour2": c2}
+
+    # A column drum: a capped cylinder of radius 1 and height 1.2, marble with turbulence.
+    # Veins (v = 1) are colour2, the darker one. Six photographs around it, a slight
+    # barrel distortion, JPEG: the bundled example dataset is made from this scene.
+    def drum_side(u, v):
+        a = 2 * math.pi * u
+        return [math.cos(a), math.sin(a), 1.2 * v]
+    n = 72
+    verts, faces = grid(n, 12, drum_side, closed_u=True)
+    top, bottom = len(verts), len(verts) + 1
+    verts += [[0, 0, 1.2], [0, 0, 0]]
+    ring_top, ring_bottom = 12 * n, 0
+    faces += [[top, ring_top + (i + 1) % n, ring_top + i][::-1] for i in range(n)]
+    faces += [[bottom, ring_bottom + i, ring_bottom + (i + 1) % n][::-1] for i in range(n)]
+    marble = lambda p, rot, c1, c2, t: point(p, "marble", rot, 0.4, c1, c2, t)
+    scene("drum-marble", (verts, faces), ring("drum", 3.0, 1.2, 6, 1.5, ".jpg"),
+          {"order": 2, "radius": 1.0, "control_points": [
+              marble([1, 0, 0.6], [0, 25, 15], "#eeeae2", "#595650", 0.3),
+              marble([-0.5, 0.87, 0.6], [0, -20, 40], "#ece6dc", "#5e574e", 0.3),
+              marble([-0.5, -0.87, 0.6], [10, 35, -30], "#f0ede7", "#55534f", 0.3),
+              marble([0, 0, 1.2], [0, 50, 0], "#ebe6dd", "#615a50", 0.3)]},
+          {"photos": photo, "annotations": {"jitter_px": 0.5, "outlier_fraction": 0.1, "max_strokes": 24,
+                                            "drop_fraction": 0.1, "cut_fraction": 0.2}},
+          root=SIMULATION_ROOT, camera={**camera, "k1": -0.04})
+
+    # A slab of 3 x 2 x 0.3 in wood: rings around each point's y' axis.
+    wood = lambda p, rot: point(p, "wood", rot, 0.6, "#6b4424", "#c99a62", 0.1)
+    scene("slab-wood", box((-1.5, -1, 0), (1.5, 1, 0.3)),
+          [("slab_00.png", (0, -2.5, 4), (0, 0, 0.15)), ("slab_01.png", (3, 1, 3.5), (0, 0, 0.15)),
+           ("slab_02.png", (-2.8, 1.5, 3.2), (0, 0, 0.15))],
+          {"order": 2, "radius": 1.0, "control_points": [
+              wood([-1, 0, 0.3], [90, 0, 10]), wood([1, 0, 0.3], [90, 0, -25]), wood([0, 0.8, 0.15], [80, 20, 0])]},
+          {"photos": photo, "fit": ["rotation", "scale"]}, root=SIMULATION_ROOT, camera=camera)
+
+    # A sphere of radius 1 in sine, three control points.
+    def sphere(u, v):
+        a, b = 2 * math.pi * u, math.pi * (v - 0.5)
+        return [math.cos(b) * math.cos(a), math.cos(b) * math.sin(a), math.sin(b)]
+    sine = lambda p, rot: point(p, "sine", rot, 0.5, "#f2efe9", "#3d4a5c")
+    scene("sphere-sine", grid(96, 48, sphere, closed_u=True), ring("sphere", 4.5, 0.0, 4, 1.5),
+          {"order": 2, "radius": 1.0, "control_points": [
+              sine([1, 0, 0], [0, 0, 20]), sine([-0.5, 0.87, 0], [30, 0, -45]), sine([-0.5, -0.87, 0], [0, 40, 80])]},
+          {"photos": photo}, root=SIMULATION_ROOT, camera=camera)
+
+    # A slab whose two control points are turned 0 and 400 degrees about z: between them
+    # the veins wind more than a full turn (Fig. 7 on an object).
+    plane = lambda p, rz: point(p, "sine", [0, 0, rz], 0.8, "#f0ece4", "#4a4038")
+    scene("slab-winding", box((-3, -1, 0), (3, 1, 0.2)),
+          [("winding_00.png", (0, -4, 5), (0, 0, 0.1)), ("winding_01.png", (0, 4, 5.5), (0, 0, 0.1), (0, 0, 1))],
+          {"order": 2, "radius": 1.0, "control_points": [plane([-3, 0, 0.2], 0), plane([3, 0, 0.2], 400)]},
+          {"photos": photo, "fit": ["rotation", "scale"]}, root=SIMULATION_ROOT, camera=camera)
+
+    # The Nefertiti scan (limestone; mesh units mm) in marble. Its licence does not allow
+    # a copy here: scripts/make_datasets.sh links the mesh in from ../shared/data/real.
+    stone = lambda p, rot, s: point(p, "marble", rot, s, "#efe9df", "#5d574f", 0.4)
+    scene("nefertiti-marble", None,
+          [("bust_00.png", (0, -1100, 60), (0, 0, 0)), ("bust_01.png", (800, -750, 150), (0, 0, 0)),
+           ("bust_02.png", (-800, -750, 150), (0, 0, 0))],
+          {"order": 2, "radius": 100.0, "control_points": [
+              stone([0, -100, 150], [0, 10, 30], 60), stone([0, -60, -150], [0, -20, -40], 70),
+              stone([100, 0, 0], [15, 0, 80], 50), stone([-100, 20, 50], [0, 30, 0], 60)]},
+          {"photos": photo}, root=SIMULATION_ROOT, camera=camera)
 
 
 if __name__ == "__main__":

@@ -55,6 +55,11 @@ pub fn linear_to_srgb8(linear: f64) -> u8 {
     (linear_to_srgb(linear) * 255.0 + 0.5).floor().min(255.0) as u8
 }
 
+/// The linear value of an 8-bit sRGB sample.
+pub fn srgb8_to_linear(encoded: u8) -> f64 {
+    srgb_to_linear(f64::from(encoded) / 255.0)
+}
+
 /// Parses `"#rrggbb"` (case-insensitive) into an sRGB-encoded triple in [0, 1].
 pub fn parse_hex(text: &str) -> Option<Rgb> {
     let hex = text.strip_prefix('#')?;

@@ -164,17 +164,32 @@ fn serialize_shading<S: serde::Serializer>(
     }
 }
 
-/// How `tcf simulate` draws strokes (SPEC §5). Defaults: jitter 0.5 px, no outliers,
-/// at most 30 strokes per photograph.
+/// How `tcf simulate` draws strokes (SPEC §5). SPEC fixes `jitter_px`, `outlier_fraction`
+/// and `max_strokes`; the rest are tcf's. Defaults: jitter 0.5 px, no outliers, at most 30
+/// strokes per photograph, vertices 6 px apart, 3 px clear of silhouettes and occlusions,
+/// strokes 20 to 160 px long, none dropped or cut short.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Annotations {
-    /// Standard deviation of each vertex's error, pixels.
+    /// Standard deviation of each vertex's error, pixels (x and y).
     pub jitter_px: f64,
-    /// Share of all strokes that are wrong strokes, in [0, 1].
+    /// Share of all strokes that are wrong strokes, in [0, 1]: straight strokes at least
+    /// 30° off the vein they replace.
     pub outlier_fraction: f64,
     /// Most strokes per photograph.
     pub max_strokes: u32,
+    /// Distance between neighbouring vertices along a stroke, pixels.
+    pub vertex_spacing_px: f64,
+    /// How far strokes stay from silhouettes, occlusion edges and grazing parts, pixels.
+    pub margin_px: f64,
+    /// Shortest stroke drawn, pixels along it.
+    pub min_length_px: f64,
+    /// Longest stroke drawn, pixels; longer veins are drawn as several strokes.
+    pub max_length_px: f64,
+    /// Share of the chosen strokes the annotator leaves out, in [0, 1].
+    pub drop_fraction: f64,
+    /// Share of strokes cut short (to 40–80 % of their vertices), in [0, 1].
+    pub cut_fraction: f64,
 }
 
 impl Default for Annotations {
@@ -183,6 +198,12 @@ impl Default for Annotations {
             jitter_px: 0.5,
             outlier_fraction: 0.0,
             max_strokes: 30,
+            vertex_spacing_px: 6.0,
+            margin_px: 3.0,
+            min_length_px: 20.0,
+            max_length_px: 160.0,
+            drop_fraction: 0.0,
+            cut_fraction: 0.0,
         }
     }
 }
@@ -349,6 +370,44 @@ impl Project {
                 "annotations.outlier_fraction",
                 "a share in [0, 1]",
                 a.outlier_fraction.to_string(),
+            ));
+        }
+        for (place, value) in [
+            ("annotations.drop_fraction", a.drop_fraction),
+            ("annotations.cut_fraction", a.cut_fraction),
+        ] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(bad(place, "a share in [0, 1]", value.to_string()));
+            }
+        }
+        if !(a.vertex_spacing_px.is_finite() && a.vertex_spacing_px >= 0.5) {
+            return Err(bad(
+                "annotations.vertex_spacing_px",
+                "a spacing of at least 0.5 pixels",
+                a.vertex_spacing_px.to_string(),
+            ));
+        }
+        if !(a.margin_px.is_finite() && (0.0..=1000.0).contains(&a.margin_px)) {
+            return Err(bad(
+                "annotations.margin_px",
+                "a margin of 0 to 1000 pixels",
+                a.margin_px.to_string(),
+            ));
+        }
+        if !(a.min_length_px.is_finite() && a.min_length_px >= 0.0) {
+            return Err(bad(
+                "annotations.min_length_px",
+                "a finite length >= 0",
+                a.min_length_px.to_string(),
+            ));
+        }
+        if !(a.max_length_px.is_finite()
+            && a.max_length_px >= a.min_length_px.max(a.vertex_spacing_px))
+        {
+            return Err(bad(
+                "annotations.max_length_px",
+                "a length at least min_length_px and vertex_spacing_px",
+                a.max_length_px.to_string(),
             ));
         }
         let t = &self.pattern;

@@ -11,3 +11,4 @@ mod real_labelme;
 mod real_meshes;
 mod reference;
 mod render;
+mod simulate;

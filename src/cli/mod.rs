@@ -3,6 +3,7 @@
 
 mod eval;
 mod render;
+mod simulate;
 mod slice;
 
 use std::path::Path;
@@ -48,6 +49,16 @@ pub enum Command {
     /// colour at the first hit, and only the effects project.json asks for under
     /// `photos`: shading, shadows, bump, antialiasing, background.
     Render(render::RenderArgs),
+    /// Make a synthetic dataset from a scene: photographs, labelme strokes, the truth.
+    ///
+    /// Writes DIR/ in the dataset layout (SPEC §5): the mesh, cameras.txt and images.txt,
+    /// images/ (rendered with the effects project.json asks for under `photos`: shading,
+    /// shadows, bump, antialiasing, blur, vignetting, exposure, shot and read noise),
+    /// annotations/ (vein strokes as labelme linestrips, drawn with the errors asked for
+    /// under `annotations`), truth.json (the scene's controls.json), controls.json (the
+    /// same points with the fitted fields at their defaults), project.json and
+    /// simulation.json (the seed and which strokes are outliers).
+    Simulate(simulate::SimulateArgs),
 }
 
 /// The pattern settings a scene may change, as flags.
@@ -109,5 +120,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(args) => eval::run(&args),
         Command::Slice(args) => slice::run(&args),
         Command::Render(args) => render::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
     }
 }

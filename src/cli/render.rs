@@ -3,12 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
-use image::{ImageEncoder, codecs::png::PngEncoder};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::colour::{Rgb, linear_to_srgb8};
-use crate::error::{InputError, Result};
-use crate::io::{create_dir, write_atomically};
+use crate::error::Result;
+use crate::io::image::{write_grey_png, write_rgb8_png, write_srgb8};
+use crate::io::{checked_relative, create_dir, write_atomically};
 use crate::render::Scene;
 
 /// Arguments of `tcf render`.
@@ -49,59 +48,14 @@ pub enum Aux {
 
 /// The output path of an image: its name under `dir`, with the extension `.png`.
 pub fn output_path(dir: &Path, image_name: &str) -> Result<PathBuf> {
-    let relative = Path::new(image_name);
-    if relative.is_absolute()
-        || relative
-            .components()
-            .any(|c| matches!(c, std::path::Component::ParentDir))
-    {
-        return Err(InputError::new(
-            "images.txt",
-            format!("image {image_name:?}"),
-            "expected a relative NAME inside the dataset",
-        )
-        .into());
-    }
-    Ok(dir.join(relative).with_extension("png"))
-}
-
-/// Writes linear colours as an 8-bit sRGB PNG, whole or not at all.
-pub fn write_png(path: &Path, width: u32, height: u32, linear: &[Rgb]) -> Result<()> {
-    if let Some(parent) = path.parent() {
-        create_dir(parent)?;
-    }
-    let pixels: Vec<u8> = linear.iter().flat_map(|c| c.map(linear_to_srgb8)).collect();
-    write_atomically(path, |w| {
-        PngEncoder::new(w)
-            .write_image(&pixels, width, height, image::ExtendedColorType::Rgb8)
-            .map_err(std::io::Error::other)
-    })
+    Ok(dir
+        .join(checked_relative(image_name, "images.txt")?)
+        .with_extension("png"))
 }
 
 /// `<path without extension>.<kind>.png`.
 fn sibling(path: &Path, kind: &str) -> PathBuf {
     path.with_extension(format!("{kind}.png"))
-}
-
-/// Writes a grey PNG of 8 or 16 bits per sample (the encoder takes 16-bit samples in
-/// native byte order).
-fn write_grey(path: &Path, width: u32, height: u32, samples: &[u16], sixteen: bool) -> Result<()> {
-    let (bytes, kind): (Vec<u8>, _) = if sixteen {
-        (
-            samples.iter().flat_map(|v| v.to_ne_bytes()).collect(),
-            image::ExtendedColorType::L16,
-        )
-    } else {
-        (
-            samples.iter().map(|&v| v as u8).collect(),
-            image::ExtendedColorType::L8,
-        )
-    };
-    write_atomically(path, |w| {
-        PngEncoder::new(w)
-            .write_image(&bytes, width, height, kind)
-            .map_err(std::io::Error::other)
-    })
 }
 
 /// Writes the auxiliary images asked for, beside the render at `path`.
@@ -113,7 +67,7 @@ fn write_auxiliary(path: &Path, b: &crate::render::AuxiliaryBuffers, kinds: &[Au
             .iter()
             .map(|d| if d.is_some() { 255 } else { 0 })
             .collect();
-        write_grey(&sibling(path, "mask"), w, h, &mask, false)?;
+        write_grey_png(&sibling(path, "mask"), w, h, &mask, false)?;
     }
     if kinds.contains(&Aux::Depth) {
         let (lo, hi) = b
@@ -129,7 +83,7 @@ fn write_auxiliary(path: &Path, b: &crate::render::AuxiliaryBuffers, kinds: &[Au
             .iter()
             .map(|d| d.map_or(0, |d| 1 + ((d - lo) / span * 65534.0).round() as u16))
             .collect();
-        write_grey(&sibling(path, "depth"), w, h, &depth, true)?;
+        write_grey_png(&sibling(path, "depth"), w, h, &depth, true)?;
         let range = if lo.is_finite() {
             serde_json::json!({"min": lo, "max": hi})
         } else {
@@ -160,11 +114,7 @@ fn write_auxiliary(path: &Path, b: &crate::render::AuxiliaryBuffers, kinds: &[Au
                 }
             })
             .collect();
-        write_atomically(&sibling(path, "normals"), |out| {
-            PngEncoder::new(out)
-                .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
-                .map_err(std::io::Error::other)
-        })?;
+        write_rgb8_png(&sibling(path, "normals"), w, h, &rgb)?;
     }
     if kinds.contains(&Aux::Phase) {
         let phase: Vec<u16> = b
@@ -176,7 +126,7 @@ fn write_auxiliary(path: &Path, b: &crate::render::AuxiliaryBuffers, kinds: &[Au
                 })
             })
             .collect();
-        write_grey(&sibling(path, "phase"), w, h, &phase, true)?;
+        write_grey_png(&sibling(path, "phase"), w, h, &phase, true)?;
     }
     Ok(())
 }
@@ -210,7 +160,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         };
         bar.set_message(image.name.clone());
         let pixels = renderer.render(&camera, || bar.inc(1));
-        write_png(
+        write_srgb8(
             path,
             camera.intrinsics.width,
             camera.intrinsics.height,

@@ -1,6 +1,7 @@
 //! Files at the boundary: every reader and writer of tcf lives here.
 
 pub mod colmap;
+pub mod image;
 pub mod labelme;
 pub mod obj;
 pub mod ply;
@@ -99,6 +100,26 @@ pub fn write_atomically(
     file.as_file().sync_all().map_err(write_error)?;
     file.persist(path).map_err(|e| write_error(e.error))?;
     Ok(())
+}
+
+/// An image NAME from `file` (images.txt) as a relative path that stays inside the folder
+/// it is joined to: no root, no `..`.
+pub fn checked_relative(name: &str, file: &str) -> Result<std::path::PathBuf> {
+    let relative = Path::new(name);
+    if name.is_empty()
+        || relative.is_absolute()
+        || relative
+            .components()
+            .any(|c| !matches!(c, std::path::Component::Normal(_)))
+    {
+        return Err(crate::error::InputError::new(
+            file,
+            format!("image {name:?}"),
+            "expected a relative NAME inside the dataset",
+        )
+        .into());
+    }
+    Ok(relative.to_path_buf())
 }
 
 /// Creates a folder (and its parents) for outputs.

@@ -1,5 +1,317 @@
-//! Synthetic datasets: photographs and annotations made from a known control set.
+//! Synthetic datasets (`tcf simulate`, SPEC §5–6): photographs and annotations made from a
+//! known control set, written as the dataset folder a user would assemble from a real
+//! object, so the same `fit` and `verify` run on both.
+//!
+//! A dataset made from scene `S` holds:
+//! - `mesh.obj` or `mesh.ply`: the scene's mesh file, byte for byte;
+//! - `cameras.txt`, `images.txt`: the scene's cameras (rewritten at the top level);
+//! - `images/<NAME>`: one photograph per image of images.txt, rendered in linear light
+//!   with the effects `project.json` → `photos` asks for ([`camera_effects`]), written
+//!   8-bit sRGB as PNG or JPEG, as NAME's extension says;
+//! - `annotations/<NAME stem>.json`: labelme 5 files of the vein strokes ([`annotate`]);
+//! - `truth.json`: the control set the photographs were made from;
+//! - `controls.json`: the same points a user would start a fit from: every field listed
+//!   in `project.json` → `fit` back at its SPEC default, every other field (the ones the
+//!   user knows and the fit holds fixed) as in the truth. A scene may give the start
+//!   itself as `start.json`, a control set with the same number of points;
+//! - `project.json`: the scene's settings with every default written out;
+//! - `simulation.json`: the seed and, per photograph, which strokes are veins, outliers
+//!   or cut short, for tests and verification.
+//!
+//! Every value is a pure function of the scene and the seed, so a dataset is reproducible
+//! to the byte whatever the thread count.
 
+pub mod annotate;
 pub mod camera_effects;
 pub mod crests;
 pub mod random;
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{InputError, Result};
+use crate::io::image::write_srgb8;
+use crate::io::{colmap, labelme, write_atomically};
+use crate::project::{FitField, Project};
+use crate::render::Scene;
+use crate::render::scene::find_mesh;
+use crate::tcf::{ControlPoint, ControlSet};
+use crate::texture::{PatternParams, TextureKind};
+
+use annotate::{StrokeKind, annotate};
+use camera_effects::CameraEffects;
+
+/// The version of `simulation.json`.
+pub const SIMULATION_RECORD_VERSION: u32 = 1;
+
+/// The crest level of a texture's veins, `φ ≡ level (mod 1)` (SPEC §4): ¼ for sine and
+/// marble (where v = 1), the centre of a band for stripes, the ring boundary 0 for wood
+/// (where v jumps from 1 to 0); `None` for checker.
+pub fn crest_level(kind: TextureKind, params: &PatternParams) -> Option<f64> {
+    match kind {
+        TextureKind::Sine | TextureKind::Marble => Some(0.25),
+        TextureKind::Stripes => Some(params.stripe_crest()),
+        TextureKind::Wood => Some(0.0),
+        TextureKind::Checker => None,
+    }
+}
+
+/// The crest level a set's strokes follow: that of its first control point with a vein
+/// texture.
+pub fn set_crest_level(set: &ControlSet, params: &PatternParams) -> Option<f64> {
+    set.control_points
+        .iter()
+        .find_map(|p| crest_level(p.texture, params))
+}
+
+/// The starting set a user would have: `truth` with the fields being fitted back at their
+/// defaults, and no uncertainties or fit summary.
+pub fn starting_set(truth: &ControlSet, fit: &[FitField]) -> ControlSet {
+    let defaults = ControlPoint {
+        position: [0.0; 3],
+        texture: TextureKind::default(),
+        colour1: [0.0; 3],
+        colour2: [1.0; 3],
+        turbulence: 0.0,
+        scale: [1.0; 3],
+        rotation: [0.0; 3],
+        offset: [0.0; 3],
+        uncertainty: None,
+    };
+    let control_points = truth
+        .control_points
+        .iter()
+        .map(|p| {
+            let mut start = ControlPoint {
+                uncertainty: None,
+                ..p.clone()
+            };
+            for field in fit {
+                match field {
+                    FitField::Rotation => start.rotation = defaults.rotation,
+                    FitField::Scale => start.scale = defaults.scale,
+                    FitField::Offset => start.offset = defaults.offset,
+                    FitField::Colour1 => start.colour1 = defaults.colour1,
+                    FitField::Colour2 => start.colour2 = defaults.colour2,
+                    FitField::Turbulence => start.turbulence = defaults.turbulence,
+                    // The user placed the points: positions start where they are.
+                    FitField::Position => {}
+                }
+            }
+            start
+        })
+        .collect();
+    ControlSet {
+        control_points,
+        fit: None,
+        ..truth.clone()
+    }
+}
+
+/// One photograph's entry in `simulation.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PhotoRecord {
+    /// The image NAME.
+    pub name: String,
+    /// The labelme file, relative to the dataset.
+    pub annotations: String,
+    /// Vein pieces found before the choice.
+    pub candidates: usize,
+    /// Per stroke, in file order: `vein` or `outlier`.
+    pub strokes: Vec<StrokeKind>,
+    /// Indices of strokes cut short.
+    pub cut: Vec<usize>,
+}
+
+/// `simulation.json`: how a dataset was made.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimulationRecord {
+    /// Format version.
+    pub version: u32,
+    /// The tcf version that wrote it.
+    pub tcf_version: &'static str,
+    /// The seed.
+    pub seed: u64,
+    /// The crest level strokes follow, `φ ≡ level (mod 1)`; `null` without a vein texture.
+    pub crest_level: Option<f64>,
+    /// Per photograph, in images.txt order.
+    pub photos: Vec<PhotoRecord>,
+}
+
+/// The labelme file of image `name`: `annotations/<name>` with the extension `.json`, and
+/// the image's path relative to that file's folder.
+pub fn annotation_paths(name: &str) -> (PathBuf, String) {
+    let relative = Path::new("annotations").join(Path::new(name).with_extension("json"));
+    let depth = Path::new(name).components().count();
+    let image_path = format!("{}images/{name}", "../".repeat(depth));
+    (relative, image_path)
+}
+
+/// Writes text whole or not at all.
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    write_atomically(path, |w| w.write_all(text.as_bytes()))
+}
+
+/// Writes the dataset of `scene` under `seed` into `out` (created if needed; must not be
+/// the scene folder). `on_row` is called once per rendered row.
+pub fn simulate(
+    scene: &Scene,
+    out: &Path,
+    seed: u64,
+    on_row: impl Fn() + Sync,
+) -> Result<SimulationRecord> {
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if same(&scene.dir, out) {
+        return Err(InputError::new(
+            out,
+            "-o",
+            "expected an output folder other than the scene folder",
+        )
+        .into());
+    }
+    let project: &Project = &scene.project;
+    let start_path = scene.dir.join("start.json");
+    let start = if start_path.is_file() {
+        let start = ControlSet::read(&start_path)?;
+        if start.control_points.len() != scene.controls.control_points.len() {
+            return Err(InputError::new(
+                &start_path,
+                "control_points",
+                format!(
+                    "expected {} control points, as in controls.json, found {}",
+                    scene.controls.control_points.len(),
+                    start.control_points.len()
+                ),
+            )
+            .into());
+        }
+        start
+    } else {
+        starting_set(&scene.controls, &project.fit)
+    };
+    let names: Vec<PathBuf> = scene
+        .model
+        .images
+        .iter()
+        .map(|i| crate::io::checked_relative(&i.name, "images.txt"))
+        .collect::<Result<_>>()?;
+    for name in &names {
+        crate::io::image::Format::of(name)?;
+    }
+    crate::io::create_dir(out)?;
+    let mesh_file = find_mesh(&scene.dir)?;
+    let mesh_bytes = crate::io::read_bytes(&mesh_file)?;
+    let mesh_name = mesh_file.file_name().unwrap_or_default();
+    write_atomically(&out.join(mesh_name), |w| w.write_all(&mesh_bytes))?;
+    colmap::write(&scene.model, out)?;
+    write_text(&out.join("truth.json"), &scene.controls.to_json())?;
+    write_text(&out.join("controls.json"), &start.to_json())?;
+    let project_text = serde_json::to_string_pretty(project).unwrap_or_default() + "\n";
+    write_text(&out.join("project.json"), &project_text)?;
+
+    let renderer = scene.renderer();
+    let effects = CameraEffects::from_photos(&project.photos);
+    let crest = set_crest_level(&scene.controls, &project.pattern);
+    let mut photos = Vec::new();
+    for (index, (image, name)) in scene.model.images.iter().zip(&names).enumerate() {
+        let Some(camera) = scene.model.posed_camera(image) else {
+            continue;
+        };
+        let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
+        let mut pixels = renderer.render(&camera, &on_row);
+        camera_effects::apply(
+            &mut pixels,
+            w as usize,
+            h as usize,
+            (camera.intrinsics.cx, camera.intrinsics.cy),
+            &effects,
+            seed,
+            index as u64,
+        );
+        write_srgb8(&out.join("images").join(name), w, h, &pixels)?;
+        let drawn = match crest {
+            Some(level) => annotate(
+                &renderer,
+                &camera,
+                &project.annotations,
+                level,
+                seed,
+                index as u64,
+            ),
+            None => annotate::PhotoAnnotations::empty(w as usize, h as usize),
+        };
+        let (json_path, image_path) = annotation_paths(&image.name);
+        let strokes: Vec<_> = drawn.strokes.iter().map(|s| s.points.clone()).collect();
+        let text = labelme::to_json(&image_path, w, h, &strokes, &[], &project.vein_label);
+        let json_file = out.join(&json_path);
+        if let Some(parent) = json_file.parent() {
+            crate::io::create_dir(parent)?;
+        }
+        write_text(&json_file, &text)?;
+        photos.push(PhotoRecord {
+            name: image.name.clone(),
+            annotations: json_path.to_string_lossy().replace('\\', "/"),
+            candidates: drawn.candidates,
+            strokes: drawn.strokes.iter().map(|s| s.kind).collect(),
+            cut: (0..drawn.strokes.len())
+                .filter(|&k| drawn.strokes[k].cut)
+                .collect(),
+        });
+    }
+    let record = SimulationRecord {
+        version: SIMULATION_RECORD_VERSION,
+        tcf_version: env!("CARGO_PKG_VERSION"),
+        seed,
+        crest_level: crest,
+        photos,
+    };
+    let record_text = serde_json::to_string_pretty(&record).unwrap_or_default() + "\n";
+    write_text(&out.join("simulation.json"), &record_text)?;
+    Ok(record)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn annotation_files_mirror_image_names() {
+        assert_eq!(
+            annotation_paths("img_000.png"),
+            (
+                PathBuf::from("annotations/img_000.json"),
+                "../images/img_000.png".into()
+            )
+        );
+        assert_eq!(
+            annotation_paths("north/a.b.jpg"),
+            (
+                PathBuf::from("annotations/north/a.b.json"),
+                "../../images/north/a.b.jpg".into()
+            )
+        );
+    }
+
+    #[test]
+    fn the_start_resets_only_fitted_fields() {
+        let truth = ControlSet::from_json(
+            r#"{"version": 1, "order": 3, "control_points": [{"position": [1, 2, 3],
+                "texture": "wood", "turbulence": 0.4, "rotation": [10, 20, 30],
+                "scale": [2, 2, 2], "colour1": [0.5, 0.4, 0.3]}]}"#,
+            Path::new("c.json"),
+        )
+        .unwrap();
+        let start = starting_set(&truth, &[FitField::Rotation, FitField::Colour1]);
+        let p = &start.control_points[0];
+        assert_eq!(p.rotation, [0.0; 3]);
+        assert_eq!(p.colour1, [0.0; 3]);
+        assert_eq!(p.scale, [2.0; 3]);
+        assert_eq!(p.turbulence, 0.4);
+        assert_eq!(p.texture, TextureKind::Wood);
+        assert_eq!((start.order, p.position), (3.0, [1.0, 2.0, 3.0]));
+    }
+}

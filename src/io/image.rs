@@ -1,0 +1,192 @@
+//! Image files: photographs and renders written as 8-bit sRGB PNG or JPEG, grey auxiliary
+//! images (8 or 16 bits), and photographs read back into linear RGB. Every write is whole
+//! or not at all.
+
+use std::path::Path;
+
+use image::codecs::jpeg::JpegEncoder;
+use image::{ImageEncoder, codecs::png::PngEncoder};
+
+use crate::colour::{Rgb, linear_to_srgb8};
+use crate::error::{InputError, Result};
+use crate::io::{create_dir, write_atomically};
+
+/// JPEG quality of written photographs (the 0–100 scale of libjpeg).
+pub const JPEG_QUALITY: u8 = 95;
+
+/// The image formats tcf writes, chosen by a file's extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// `.png`: lossless.
+    Png,
+    /// `.jpg` or `.jpeg`: baseline JPEG at [`JPEG_QUALITY`].
+    Jpeg,
+}
+
+impl Format {
+    /// The format named by `path`'s extension (case-insensitive).
+    pub fn of(path: &Path) -> Result<Self> {
+        let extension = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        match extension.as_deref() {
+            Some("png") => Ok(Self::Png),
+            Some("jpg" | "jpeg") => Ok(Self::Jpeg),
+            _ => Err(InputError::new(
+                path,
+                "file name",
+                "expected an image name ending in .png, .jpg or .jpeg",
+            )
+            .into()),
+        }
+    }
+}
+
+/// Writes linear colours as an 8-bit sRGB image in the format `path` names, creating its
+/// folder.
+pub fn write_srgb8(path: &Path, width: u32, height: u32, linear: &[Rgb]) -> Result<()> {
+    let format = Format::of(path)?;
+    if let Some(parent) = path.parent() {
+        create_dir(parent)?;
+    }
+    let pixels: Vec<u8> = linear.iter().flat_map(|c| c.map(linear_to_srgb8)).collect();
+    write_atomically(path, |w| {
+        match format {
+            Format::Png => PngEncoder::new(w).write_image(
+                &pixels,
+                width,
+                height,
+                image::ExtendedColorType::Rgb8,
+            ),
+            Format::Jpeg => JpegEncoder::new_with_quality(w, JPEG_QUALITY).write_image(
+                &pixels,
+                width,
+                height,
+                image::ExtendedColorType::Rgb8,
+            ),
+        }
+        .map_err(std::io::Error::other)
+    })
+}
+
+/// Writes an 8-bit RGB PNG of already encoded samples.
+pub fn write_rgb8_png(path: &Path, width: u32, height: u32, samples: &[u8]) -> Result<()> {
+    write_atomically(path, |w| {
+        PngEncoder::new(w)
+            .write_image(samples, width, height, image::ExtendedColorType::Rgb8)
+            .map_err(std::io::Error::other)
+    })
+}
+
+/// Writes a grey PNG of 8 or 16 bits per sample (the encoder takes 16-bit samples in
+/// native byte order).
+pub fn write_grey_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    samples: &[u16],
+    sixteen: bool,
+) -> Result<()> {
+    let (bytes, kind): (Vec<u8>, _) = if sixteen {
+        (
+            samples.iter().flat_map(|v| v.to_ne_bytes()).collect(),
+            image::ExtendedColorType::L16,
+        )
+    } else {
+        (
+            samples.iter().map(|&v| v.min(255) as u8).collect(),
+            image::ExtendedColorType::L8,
+        )
+    };
+    write_atomically(path, |w| {
+        PngEncoder::new(w)
+            .write_image(&bytes, width, height, kind)
+            .map_err(std::io::Error::other)
+    })
+}
+
+/// An 8-bit sRGB photograph, as read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Photograph {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Samples r, g, b per pixel, row-major from the top left.
+    pub srgb8: Vec<u8>,
+}
+
+impl Photograph {
+    /// The linear colour of pixel `(x, y)`.
+    pub fn linear(&self, x: u32, y: u32) -> Rgb {
+        let i = 3 * (y as usize * self.width as usize + x as usize);
+        [0, 1, 2].map(|c| crate::colour::srgb8_to_linear(self.srgb8[i + c]))
+    }
+}
+
+/// Reads a PNG or JPEG photograph (any bit depth or channel layout, converted to 8-bit RGB),
+/// naming the file in errors.
+pub fn read_photograph(path: &Path) -> Result<Photograph> {
+    let bytes = crate::io::read_bytes(path)?;
+    let decoded = image::load_from_memory(&bytes).map_err(|e| {
+        InputError::new(
+            path,
+            "image data",
+            format!("expected a PNG or JPEG image ({e})"),
+        )
+    })?;
+    let rgb = decoded.to_rgb8();
+    Ok(Photograph {
+        width: rgb.width(),
+        height: rgb.height(),
+        srgb8: rgb.into_raw(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn photographs_round_trip_in_both_formats() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (8u32, 4u32);
+        let linear: Vec<Rgb> = (0..w * h)
+            .map(|i| {
+                let v = f64::from(i) / f64::from(w * h);
+                [v, 1.0 - v, 0.5]
+            })
+            .collect();
+        let png = dir.path().join("a/b.png");
+        write_srgb8(&png, w, h, &linear).unwrap();
+        let back = read_photograph(&png).unwrap();
+        assert_eq!((back.width, back.height), (w, h));
+        for (i, c) in linear.iter().enumerate() {
+            let x = back.linear(i as u32 % w, i as u32 / w);
+            for k in 0..3 {
+                assert_eq!(
+                    crate::colour::linear_to_srgb8(x[k]),
+                    crate::colour::linear_to_srgb8(c[k])
+                );
+            }
+        }
+        let jpeg = dir.path().join("c.JPG");
+        write_srgb8(&jpeg, w, h, &linear).unwrap();
+        let back = read_photograph(&jpeg).unwrap();
+        assert_eq!((back.width, back.height), (w, h));
+        assert!(write_srgb8(&dir.path().join("d.tif"), w, h, &linear).is_err());
+    }
+
+    #[test]
+    fn a_broken_image_names_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("broken.png");
+        std::fs::write(&path, b"\x89PNG\r\n\x1a\nnot really").unwrap();
+        let e = read_photograph(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("broken.png") && e.contains("expected a PNG or JPEG"),
+            "{e}"
+        );
+    }
+}
