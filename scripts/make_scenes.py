@@ -244,7 +244,7 @@ def simulation_scenes():
     def sphere(u, v):
         a, b = 2 * math.pi * u, math.pi * (v - 0.5)
         return [math.cos(b) * math.cos(a), math.cos(b) * math.sin(a), math.sin(b)]
-    sine = lambda p, rot: point(p, "sine", rot, 0.5, "#f2efe9", "#3d4a5c")
+    sine = lambda p, rot: point(p, "sine", rot, 0.35, "#f2efe9", "#3d4a5c")
     scene("sphere-sine", grid(96, 48, sphere, closed_u=True), ring("sphere", 4.5, 0.0, 4, 1.5),
           {"order": 2, "radius": 1.0, "control_points": [
               sine([1, 0, 0], [0, 0, 20]), sine([-0.5, 0.87, 0], [30, 0, -45]), sine([-0.5, -0.87, 0], [0, 40, 80])]},
@@ -262,8 +262,8 @@ def simulation_scenes():
     # a copy here: scripts/make_datasets.sh links the mesh in from ../shared/data/real.
     stone = lambda p, rot, s: point(p, "marble", rot, s, "#efe9df", "#5d574f", 0.4)
     scene("nefertiti-marble", None,
-          [("bust_00.png", (0, -1100, 60), (0, 0, 0)), ("bust_01.png", (800, -750, 150), (0, 0, 0)),
-           ("bust_02.png", (-800, -750, 150), (0, 0, 0))],
+          [("bust_00.png", (0, -800, 60), (0, 0, 0)), ("bust_01.png", (580, -550, 150), (0, 0, 0)),
+           ("bust_02.png", (-580, -550, 150), (0, 0, 0))],
           {"order": 2, "radius": 100.0, "control_points": [
               stone([0, -100, 150], [0, 10, 30], 60), stone([0, -60, -150], [0, -20, -40], 70),
               stone([100, 0, 0], [15, 0, 80], 50), stone([-100, 20, 50], [0, 30, 0], 60)]},

@@ -566,3 +566,33 @@ fn bad_requests_exit_2_before_writing() {
     assert_eq!(result.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&result.stderr).contains("other than the scene folder"));
 }
+
+#[test]
+fn the_bundled_example_is_a_whole_dataset() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/examples/drum-marble");
+    let scene = Scene::load(&dir, Some(&dir.join("truth.json"))).unwrap();
+    let start = tcf::tcf::ControlSet::read(&dir.join("controls.json")).unwrap();
+    assert_eq!(
+        start.control_points.len(),
+        scene.controls.control_points.len()
+    );
+    let photos = strokes(&dir);
+    assert_eq!(photos.len(), 6);
+    let mut bytes = 0;
+    for (image, (camera, strokes)) in scene.model.images.iter().zip(&photos) {
+        let path = dir.join("images").join(&image.name);
+        bytes += std::fs::metadata(&path).unwrap().len();
+        let photo = read_photograph(&path).unwrap();
+        assert_eq!(
+            (photo.width, photo.height),
+            (camera.intrinsics.width, camera.intrinsics.height)
+        );
+        assert!(
+            strokes.len() >= 5,
+            "{}: {} strokes",
+            image.name,
+            strokes.len()
+        );
+    }
+    assert!(bytes < 4_000_000, "{bytes} bytes of photographs");
+}
