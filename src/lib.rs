@@ -47,6 +47,7 @@
 pub mod cli;
 pub mod colour;
 pub mod error;
+pub mod fit;
 pub mod geometry;
 pub mod io;
 pub mod observe;

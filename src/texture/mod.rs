@@ -5,6 +5,7 @@
 //! and for the vein textures the **phase** φ whose level sets are the veins, each with its
 //! derivatives with respect to P′ and τ.
 
+pub mod generic;
 pub mod noise;
 
 use glam::DVec3;
@@ -80,7 +81,7 @@ impl Default for PatternParams {
 
 impl PatternParams {
     /// Half-width of a stripe edge, limited to keep both edges inside the period.
-    fn stripe_half_edge(&self) -> f64 {
+    pub(crate) fn stripe_half_edge(&self) -> f64 {
         let duty = self.stripe_duty;
         (0.5 * self.stripe_softness)
             .min(0.5 * duty)

@@ -27,7 +27,7 @@ const PERMUTATION: [u8; 256] = [
 /// The 16 gradient directions selected by `hash & 15` in Perlin's `grad` (12 cube-edge
 /// midpoints, four of them repeated). `grad(h, x, y, z) = G[h] · (x, y, z)` exactly, since
 /// each product is by 0 or ±1.
-const GRADIENTS: [[f64; 3]; 16] = [
+pub(crate) const GRADIENTS: [[f64; 3]; 16] = [
     [1.0, 1.0, 0.0],
     [-1.0, 1.0, 0.0],
     [1.0, -1.0, 0.0],
@@ -88,7 +88,7 @@ fn cell(x: f64) -> (usize, f64) {
 
 /// The eight corner hashes of the cell, in the reference's order AA, BA, AB, BB, AA+1, …
 #[inline]
-fn corner_hashes(xi: usize, yi: usize, zi: usize) -> [usize; 8] {
+pub(crate) fn corner_hashes(xi: usize, yi: usize, zi: usize) -> [usize; 8] {
     let a = perm(xi) + yi;
     let aa = perm(a) + zi;
     let ab = perm(a + 1) + zi;

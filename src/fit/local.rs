@@ -1,0 +1,230 @@
+//! The TCF at one surface point as a function of its interpolated attributes, with the
+//! derivatives the estimator needs, by nested forward-mode dual numbers: the inner dual
+//! carries ∂/∂P (so the phase gradient ∇φ includes the attributes' own gradients ∇A, the
+//! weights' gradient), the outer one ∂/∂A.
+//!
+//! A control point j enters only through `A = Σ_i w_i A_i` and `∇A = Σ_i ∇w_i A_i`, so
+//! with these local derivatives
+//! `∂φ/∂A_j = w_j ∂φ/∂A` and `∂∇φ/∂A_j = w_j ∂∇φ/∂A + ∇w_j ∂φ/∂A`
+//! (∇φ is linear in ∇A with coefficients ∂φ/∂A).
+
+use glam::DVec3;
+use nalgebra::{Const, U1};
+use num_dual::{Derivative, DualNum, DualSVec, DualSVec64};
+
+use crate::tcf::{AttributeGradients, Attributes};
+use crate::texture::generic::phase_and_value;
+use crate::texture::{PatternParams, TextureKind};
+
+/// Local attributes differentiated: offset T (3, mesh units), rotation r (3, radians),
+/// scale s (3), turbulence τ (1).
+pub const LOCAL: usize = 10;
+/// First index of each local attribute.
+pub mod index {
+    /// Offset T.
+    pub const OFFSET: usize = 0;
+    /// Rotation angles.
+    pub const ROTATION: usize = 3;
+    /// Scales.
+    pub const SCALE: usize = 6;
+    /// Turbulence.
+    pub const TURBULENCE: usize = 9;
+}
+
+type Inner = DualSVec64<3>;
+type Outer = DualSVec<Inner, f64, LOCAL>;
+
+/// The phase and value at a point with their derivatives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalDerivatives {
+    /// Phase φ (`None` without a vein texture).
+    pub phase: Option<f64>,
+    /// ∇φ, world frame, per mesh unit.
+    pub phase_gradient: DVec3,
+    /// ∂φ/∂A_a.
+    pub dphase: [f64; LOCAL],
+    /// ∂∇φ/∂A_a with ∇A held fixed.
+    pub dphase_gradient: [DVec3; LOCAL],
+    /// Value v.
+    pub value: f64,
+    /// ∂v/∂A_a.
+    pub dvalue: [f64; LOCAL],
+}
+
+fn inner(value: f64, gradient: DVec3) -> Inner {
+    Inner::new(
+        value,
+        Derivative::some(nalgebra::Vector3::new(gradient.x, gradient.y, gradient.z)),
+    )
+}
+
+fn inner_parts(x: &Inner) -> (f64, DVec3) {
+    let e = x.eps.unwrap_generic(Const::<3>, U1);
+    (x.re, DVec3::new(e[0], e[1], e[2]))
+}
+
+/// The local derivatives at world point `p` of a single-texture set, from the interpolated
+/// attributes and their gradients there. `turbulence_on`: evaluate the turbulence octaves
+/// (needed where τ ≠ 0 or τ is being fitted).
+pub fn local_derivatives(
+    kind: TextureKind,
+    params: &PatternParams,
+    p: DVec3,
+    attributes: &Attributes,
+    gradients: &AttributeGradients,
+    turbulence_on: bool,
+) -> LocalDerivatives {
+    let frame = attributes.frame();
+    let frame_gradient = gradients.frame();
+    let values: [f64; LOCAL] = [
+        frame.offset.x,
+        frame.offset.y,
+        frame.offset.z,
+        frame.rotation.x,
+        frame.rotation.y,
+        frame.rotation.z,
+        frame.scale.x,
+        frame.scale.y,
+        frame.scale.z,
+        attributes.turbulence(),
+    ];
+    let row = |m: glam::DMat3, r: usize| m.row(r);
+    let value_gradients: [DVec3; LOCAL] = [
+        row(frame_gradient.offset, 0),
+        row(frame_gradient.offset, 1),
+        row(frame_gradient.offset, 2),
+        row(frame_gradient.rotation, 0),
+        row(frame_gradient.rotation, 1),
+        row(frame_gradient.rotation, 2),
+        row(frame_gradient.scale, 0),
+        row(frame_gradient.scale, 1),
+        row(frame_gradient.scale, 2),
+        gradients.turbulence(),
+    ];
+    // A_a(P + δ) = A_a + ∇A_a · δ, seeded as outer variable a.
+    let a: [Outer; LOCAL] = std::array::from_fn(|i| {
+        Outer::from_re(inner(values[i], value_gradients[i])).derivative(i)
+    });
+    let point: [Outer; 3] = [0, 1, 2].map(|i| {
+        let mut g = DVec3::ZERO;
+        g[i] = 1.0;
+        Outer::from_re(inner(p[i], g))
+    });
+    // P′ = S⁻¹ Rᵀ (P − T), R = Rz Ry Rx.
+    let d = [0, 1, 2].map(|i| point[i] - a[index::OFFSET + i]);
+    let (sx, cx) = a[index::ROTATION].sin_cos();
+    let (sy, cy) = a[index::ROTATION + 1].sin_cos();
+    let (sz, cz) = a[index::ROTATION + 2].sin_cos();
+    // Columns of R (images of the world axes), as in `texture_space::rotation`.
+    let c0 = [cz * cy, sz * cy, -sy];
+    let c1 = [cz * sy * sx - sz * cx, sz * sy * sx + cz * cx, cy * sx];
+    let c2 = [cz * sy * cx + sz * sx, sz * sy * cx - cz * sx, cy * cx];
+    let dot = |c: &[Outer; 3]| c[0] * d[0] + c[1] * d[1] + c[2] * d[2];
+    let texture_point = [
+        dot(&c0) / a[index::SCALE],
+        dot(&c1) / a[index::SCALE + 1],
+        dot(&c2) / a[index::SCALE + 2],
+    ];
+    let (phase, value) = phase_and_value(
+        kind,
+        texture_point,
+        a[index::TURBULENCE],
+        turbulence_on,
+        params,
+    );
+    let outer_parts = |x: &Outer| -> ((f64, DVec3), [(f64, DVec3); LOCAL]) {
+        let e = x.eps.unwrap_generic(Const::<LOCAL>, U1);
+        (inner_parts(&x.re), std::array::from_fn(|i| inner_parts(&e[i])))
+    };
+    let ((v, _), dv) = outer_parts(&value);
+    let mut out = LocalDerivatives {
+        phase: None,
+        phase_gradient: DVec3::ZERO,
+        dphase: [0.0; LOCAL],
+        dphase_gradient: [DVec3::ZERO; LOCAL],
+        value: v,
+        dvalue: dv.map(|(d, _)| d),
+    };
+    if let Some(phase) = phase {
+        let ((phi, gradient), d) = outer_parts(&phase);
+        out.phase = Some(phi);
+        out.phase_gradient = gradient;
+        out.dphase = d.map(|(x, _)| x);
+        out.dphase_gradient = d.map(|(_, g)| g);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tcf::{ControlSet, Scratch, Tcf};
+
+    fn set(json: &str) -> (ControlSet, Tcf) {
+        let set = ControlSet::from_json(json, std::path::Path::new("c.json")).unwrap();
+        let tcf = Tcf::new(&set, PatternParams::default());
+        (set, tcf)
+    }
+
+    const SET: &str = r#"{"order": 2, "control_points": [
+      {"position": [0, 0, 0], "texture": "marble", "rotation": [10, 20, 30], "scale": [0.7, 1.2, 0.9], "turbulence": 0.3, "offset": [0.1, 0, 0]},
+      {"position": [2, 1, 0], "texture": "marble", "rotation": [-20, 50, 100], "scale": [0.5, 0.8, 1.1], "turbulence": 0.1},
+      {"position": [0, 2, 1], "texture": "marble", "rotation": [0, -30, 400], "scale": [1.1, 0.6, 0.7], "turbulence": 0.5}]}"#;
+
+    #[test]
+    fn phase_value_and_gradient_match_the_tcf() {
+        let (_, tcf) = set(SET);
+        let mut scratch = Scratch::default();
+        for p in [DVec3::new(0.5, 0.7, 0.2), DVec3::new(1.5, -0.3, 0.9)] {
+            let e = tcf.evaluate_with_gradient(p, &mut scratch);
+            let (a, g) = tcf.attributes_with_gradient(p, &mut scratch);
+            let l = local_derivatives(TextureKind::Marble, tcf.params(), p, &a, &g, true);
+            assert!((l.phase.unwrap() - e.phase.unwrap()).abs() < 1e-12);
+            assert!((l.value - e.value).abs() < 1e-12);
+            assert!((l.phase_gradient - e.phase_gradient).length() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn derivatives_by_control_point_match_central_differences() {
+        // Perturb control point 1's attributes in the file and compare the chain
+        // w_j ∂φ/∂A (+ ∇w_j ∂φ/∂A for ∇φ) with central differences of the whole TCF.
+        let (base, tcf) = set(SET);
+        let p = DVec3::new(0.8, 0.9, 0.3);
+        let mut scratch = Scratch::default();
+        let (a, g) = tcf.attributes_with_gradient(p, &mut scratch);
+        let l = local_derivatives(TextureKind::Marble, tcf.params(), p, &a, &g, true);
+        // The scratch holds the weights and their gradients of that evaluation.
+        let (w, grad_w) = (scratch.weights()[1], scratch.weight_gradient(1));
+        let h = 1e-6;
+        let perturbed = |field: usize, component: usize, delta: f64| {
+            let mut s = base.clone();
+            let cp = &mut s.control_points[1];
+            match field {
+                0 => cp.offset[component] += delta,
+                1 => cp.rotation[component] += delta.to_degrees(),
+                2 => cp.scale[component] += delta,
+                _ => cp.turbulence += delta,
+            }
+            let t = Tcf::new(&s, PatternParams::default());
+            let e = t.evaluate_with_gradient(p, &mut Scratch::default());
+            (e.phase.unwrap(), e.phase_gradient)
+        };
+        for a_index in 0..LOCAL {
+            let (field, component) = (a_index / 3, a_index % 3);
+            let (plus, minus) = (perturbed(field, component, h), perturbed(field, component, -h));
+            let fd_phase = (plus.0 - minus.0) / (2.0 * h);
+            let fd_gradient = (plus.1 - minus.1) / (2.0 * h);
+            let chain_phase = w * l.dphase[a_index];
+            let chain_gradient = l.dphase_gradient[a_index] * w + grad_w * l.dphase[a_index];
+            assert!(
+                (chain_phase - fd_phase).abs() < 1e-6 * (1.0 + fd_phase.abs()),
+                "A{a_index}: {chain_phase} vs {fd_phase}"
+            );
+            assert!(
+                (chain_gradient - fd_gradient).length() < 1e-5 * (1.0 + fd_gradient.length()),
+                "A{a_index}: {chain_gradient} vs {fd_gradient}"
+            );
+        }
+    }
+}

@@ -1,0 +1,4 @@
+//! The estimator (`tcf fit`): control-point attributes fitted to annotated photographs by
+//! nonlinear least squares on the TCF's own output.
+
+pub mod local;
