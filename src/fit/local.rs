@@ -102,9 +102,8 @@ pub fn local_derivatives(
         gradients.turbulence(),
     ];
     // A_a(P + δ) = A_a + ∇A_a · δ, seeded as outer variable a.
-    let a: [Outer; LOCAL] = std::array::from_fn(|i| {
-        Outer::from_re(inner(values[i], value_gradients[i])).derivative(i)
-    });
+    let a: [Outer; LOCAL] =
+        std::array::from_fn(|i| Outer::from_re(inner(values[i], value_gradients[i])).derivative(i));
     let point: [Outer; 3] = [0, 1, 2].map(|i| {
         let mut g = DVec3::ZERO;
         g[i] = 1.0;
@@ -134,7 +133,10 @@ pub fn local_derivatives(
     );
     let outer_parts = |x: &Outer| -> ((f64, DVec3), [(f64, DVec3); LOCAL]) {
         let e = x.eps.unwrap_generic(Const::<LOCAL>, U1);
-        (inner_parts(&x.re), std::array::from_fn(|i| inner_parts(&e[i])))
+        (
+            inner_parts(&x.re),
+            std::array::from_fn(|i| inner_parts(&e[i])),
+        )
     };
     let ((v, _), dv) = outer_parts(&value);
     let mut out = LocalDerivatives {
@@ -212,7 +214,10 @@ mod tests {
         };
         for a_index in 0..LOCAL {
             let (field, component) = (a_index / 3, a_index % 3);
-            let (plus, minus) = (perturbed(field, component, h), perturbed(field, component, -h));
+            let (plus, minus) = (
+                perturbed(field, component, h),
+                perturbed(field, component, -h),
+            );
             let fd_phase = (plus.0 - minus.0) / (2.0 * h);
             let fd_gradient = (plus.1 - minus.1) / (2.0 * h);
             let chain_phase = w * l.dphase[a_index];

@@ -1,4 +1,5 @@
 //! The estimator (`tcf fit`): control-point attributes fitted to annotated photographs by
 //! nonlinear least squares on the TCF's own output.
 
+pub mod lm;
 pub mod local;

@@ -1,0 +1,375 @@
+//! Levenberg–Marquardt with a trust region, as an argmin [`Solver`], so argmin's executor,
+//! iteration cap, observers and termination serve it.
+//!
+//! Each iteration linearises the problem once (cost, gradient `g = Jᵀr` and Gauss–Newton
+//! matrix `H = JᵀJ`, robustly weighted, from [`NormalEquations`]) and solves
+//! `(H + λ D) δ = −g` by Cholesky, with Marquardt's scaling `D = diag(H)` (floored, so a
+//! parameter no residual sees gets no step, rather than a singular system). A step is
+//! taken when the actual cost reduction is a positive share ρ of the predicted one; λ then
+//! shrinks by `max(⅓, 1 − (2ρ − 1)³)` (Nielsen 1999), otherwise it grows by ν, ν doubling
+//! on each refusal. Directions the residuals cannot see have zero gradient, so they never
+//! move: the gauge holds without priors.
+//!
+//! It stops when the relative cost reduction, the gradient or the step falls below its
+//! tolerance, when no damping gives a reduction, or at argmin's iteration cap; the
+//! [`Termination`] says which.
+
+use argmin::core::{
+    Error, IterState, KV, Problem, Solver, State, TerminationReason, TerminationStatus,
+};
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+/// What a least-squares problem gives the solver.
+pub trait NormalEquations {
+    /// The cost `½ Σ ρ(r²)` at `x`; `+∞` outside the domain.
+    fn cost(&self, x: &DVector<f64>) -> Result<f64, Error>;
+    /// The cost with the gradient and the Gauss–Newton matrix at `x`.
+    fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, Error>;
+}
+
+/// A problem linearised at a point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linearisation {
+    /// Cost.
+    pub cost: f64,
+    /// `Jᵀ r`.
+    pub gradient: DVector<f64>,
+    /// `Jᵀ J`.
+    pub hessian: DMatrix<f64>,
+}
+
+/// Why the solver stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    /// The relative cost reduction fell below `cost_tolerance`.
+    CostTolerance,
+    /// The largest scaled gradient component fell below `gradient_tolerance`.
+    GradientTolerance,
+    /// The step fell below `step_tolerance` relative to the parameters.
+    StepTolerance,
+    /// No damping gave a lower cost: a minimum to rounding.
+    NoReduction,
+    /// The iteration cap.
+    IterationCap,
+}
+
+impl Termination {
+    /// Whether it counts as converged.
+    pub fn converged(self) -> bool {
+        !matches!(self, Self::IterationCap)
+    }
+}
+
+/// The argmin state of this solver: parameters, gradient and Hessian are nalgebra types.
+pub type LmState = IterState<DVector<f64>, DVector<f64>, (), DMatrix<f64>, (), f64>;
+
+/// The solver's settings and its working state.
+#[derive(Debug, Clone)]
+pub struct LevenbergMarquardt {
+    /// Stop when `(f − f_new) / f` of an accepted step is below this.
+    pub cost_tolerance: f64,
+    /// Stop when `max_i |g_i| / √(D_i · 2f)` is below this (a cosine between the residual
+    /// and the Jacobian's columns).
+    pub gradient_tolerance: f64,
+    /// Stop when `‖δ‖ ≤ step_tolerance · (‖x‖ + step_tolerance)`.
+    pub step_tolerance: f64,
+    /// Starting damping λ, relative to Marquardt's scaling.
+    pub initial_damping: f64,
+    lambda: f64,
+    nu: f64,
+    cost: f64,
+    termination: Option<Termination>,
+    /// Cost after every iteration (the first entry is the start).
+    pub history: Vec<f64>,
+}
+
+impl Default for LevenbergMarquardt {
+    fn default() -> Self {
+        Self {
+            cost_tolerance: 1e-10,
+            gradient_tolerance: 1e-10,
+            step_tolerance: 1e-10,
+            initial_damping: 1e-3,
+            lambda: 1e-3,
+            nu: 2.0,
+            cost: f64::INFINITY,
+            termination: None,
+            history: Vec::new(),
+        }
+    }
+}
+
+impl LevenbergMarquardt {
+    /// Why it stopped, once it has (the iteration cap when argmin stopped it).
+    pub fn termination(&self) -> Termination {
+        self.termination.unwrap_or(Termination::IterationCap)
+    }
+
+    fn stop(&mut self, why: Termination) {
+        self.termination = Some(why);
+    }
+}
+
+/// Smallest scaling entry, relative to the largest diagonal of H: keeps `H + λD` positive
+/// definite where a parameter has no observation.
+const SCALING_FLOOR: f64 = 1e-12;
+/// Refused steps in one iteration before giving up.
+const MAX_REFUSALS: usize = 40;
+
+impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
+    fn name(&self) -> &str {
+        "Levenberg-Marquardt"
+    }
+
+    fn init(
+        &mut self,
+        problem: &mut Problem<O>,
+        state: LmState,
+    ) -> Result<(LmState, Option<KV>), Error> {
+        let x = state
+            .get_param()
+            .cloned()
+            .ok_or_else(|| Error::msg("Levenberg-Marquardt needs a starting point"))?;
+        let cost = problem.problem("cost", |p| p.cost(&x))?;
+        if !cost.is_finite() {
+            return Err(Error::msg("the cost is not finite at the start"));
+        }
+        self.cost = cost;
+        self.lambda = self.initial_damping;
+        self.nu = 2.0;
+        self.termination = None;
+        self.history = vec![cost];
+        Ok((state.cost(cost), None))
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<O>,
+        mut state: LmState,
+    ) -> Result<(LmState, Option<KV>), Error> {
+        let x = state
+            .take_param()
+            .ok_or_else(|| Error::msg("no parameters in the state"))?;
+        let lin = problem.problem("linearise", |p| p.linearise(&x))?;
+        let n = x.len();
+        let max_diagonal = (0..n).map(|i| lin.hessian[(i, i)]).fold(0.0, f64::max);
+        let floor = SCALING_FLOOR * max_diagonal.max(f64::MIN_POSITIVE);
+        let scaling: Vec<f64> = (0..n).map(|i| lin.hessian[(i, i)].max(floor)).collect();
+        let scaled_gradient = (0..n)
+            .map(|i| {
+                lin.gradient[i].abs() / (scaling[i] * 2.0 * lin.cost).sqrt().max(f64::MIN_POSITIVE)
+            })
+            .fold(0.0, f64::max);
+        if lin.cost == 0.0 || scaled_gradient <= self.gradient_tolerance {
+            self.stop(Termination::GradientTolerance);
+            return Ok((state.param(x).cost(lin.cost).gradient(lin.gradient), None));
+        }
+        for _ in 0..MAX_REFUSALS {
+            let mut a = lin.hessian.clone();
+            for (i, d) in scaling.iter().enumerate() {
+                a[(i, i)] += self.lambda * d;
+            }
+            let Some(cholesky) = a.cholesky() else {
+                self.lambda *= self.nu;
+                self.nu *= 2.0;
+                continue;
+            };
+            let step = cholesky.solve(&(-&lin.gradient));
+            let predicted = -(lin.gradient.dot(&step) + 0.5 * step.dot(&(&lin.hessian * &step)));
+            let candidate = &x + &step;
+            let cost = problem.problem("cost", |p| p.cost(&candidate))?;
+            let rho = (lin.cost - cost) / predicted;
+            if cost.is_finite() && predicted > 0.0 && rho > 0.0 {
+                self.lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                self.nu = 2.0;
+                let reduction = (lin.cost - cost) / lin.cost;
+                let small_step =
+                    step.norm() <= self.step_tolerance * (x.norm() + self.step_tolerance);
+                self.cost = cost;
+                self.history.push(cost);
+                if reduction < self.cost_tolerance {
+                    self.stop(Termination::CostTolerance);
+                } else if small_step {
+                    self.stop(Termination::StepTolerance);
+                }
+                state = state.param(candidate).cost(cost).gradient(lin.gradient);
+                return Ok((state, None));
+            }
+            self.lambda *= self.nu;
+            self.nu *= 2.0;
+            if !self.lambda.is_finite() {
+                break;
+            }
+        }
+        self.stop(Termination::NoReduction);
+        Ok((state.param(x).cost(lin.cost).gradient(lin.gradient), None))
+    }
+
+    fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
+        match self.termination {
+            Some(why) => {
+                TerminationStatus::Terminated(TerminationReason::SolverExit(format!("{why:?}")))
+            }
+            None => TerminationStatus::NotTerminated,
+        }
+    }
+}
+
+/// Runs the solver from `start` for at most `max_iterations`: the best parameters, their
+/// cost, the iterations, why it stopped and the cost history.
+pub fn minimise<O: NormalEquations>(
+    problem: O,
+    start: DVector<f64>,
+    solver: LevenbergMarquardt,
+    max_iterations: u64,
+) -> Result<Minimum, Error> {
+    let result = argmin::core::Executor::new(problem, solver)
+        .configure(|s| s.param(start).max_iters(max_iterations))
+        .run()?;
+    let iterations = result.state.get_iter();
+    let solver = result.solver;
+    let mut state = result.state;
+    let cost = state.get_best_cost();
+    let x = state
+        .take_best_param()
+        .or_else(|| state.take_param())
+        .ok_or_else(|| Error::msg("no parameters after the solve"))?;
+    Ok(Minimum {
+        x,
+        cost,
+        iterations,
+        termination: solver.termination(),
+        history: solver.history,
+    })
+}
+
+/// The result of [`minimise`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Minimum {
+    /// Parameters.
+    pub x: DVector<f64>,
+    /// Their cost.
+    pub cost: f64,
+    /// Iterations taken.
+    pub iterations: u64,
+    /// Why it stopped.
+    pub termination: Termination,
+    /// Cost per iteration, the start first.
+    pub history: Vec<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Residuals with a dense Jacobian, for tests.
+    struct Residuals<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)>(F);
+
+    impl<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)> NormalEquations for Residuals<F> {
+        fn cost(&self, x: &DVector<f64>) -> Result<f64, Error> {
+            Ok(0.5 * (self.0)(x).0.norm_squared())
+        }
+        fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, Error> {
+            let (r, j) = (self.0)(x);
+            let jt = j.transpose();
+            Ok(Linearisation {
+                cost: 0.5 * r.norm_squared(),
+                gradient: &jt * &r,
+                hessian: &jt * &j,
+            })
+        }
+    }
+
+    #[test]
+    fn rosenbrock_converges_to_its_minimum() {
+        let problem = Residuals(|x: &DVector<f64>| {
+            (
+                DVector::from_vec(vec![10.0 * (x[1] - x[0] * x[0]), 1.0 - x[0]]),
+                DMatrix::from_row_slice(2, 2, &[-20.0 * x[0], 10.0, -1.0, 0.0]),
+            )
+        });
+        let m = minimise(
+            problem,
+            DVector::from_vec(vec![-1.2, 1.0]),
+            LevenbergMarquardt::default(),
+            200,
+        )
+        .unwrap();
+        assert!(
+            (m.x[0] - 1.0).abs() < 1e-8 && (m.x[1] - 1.0).abs() < 1e-8,
+            "{}",
+            m.x
+        );
+        assert!(m.termination.converged(), "{:?}", m.termination);
+        assert!(m.history.windows(2).all(|w| w[1] <= w[0]), "monotone");
+    }
+
+    #[test]
+    fn unseen_directions_and_parameters_do_not_move() {
+        // r = x0 + x1 − 2 sees only x0 + x1; x2 is in no residual at all.
+        let problem = Residuals(|x: &DVector<f64>| {
+            (
+                DVector::from_vec(vec![x[0] + x[1] - 2.0]),
+                DMatrix::from_row_slice(1, 3, &[1.0, 1.0, 0.0]),
+            )
+        });
+        let m = minimise(
+            problem,
+            DVector::from_vec(vec![0.5, -0.5, 7.0]),
+            LevenbergMarquardt::default(),
+            100,
+        )
+        .unwrap();
+        assert!((m.x[0] + m.x[1] - 2.0).abs() < 1e-9, "{}", m.x);
+        assert!(
+            (m.x[0] - m.x[1] - 1.0).abs() < 1e-12,
+            "the gauge held: {}",
+            m.x
+        );
+        assert_eq!(m.x[2], 7.0);
+        assert!(m.x.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn the_iteration_cap_is_reported() {
+        let problem = Residuals(|x: &DVector<f64>| {
+            (
+                DVector::from_vec(vec![10.0 * (x[1] - x[0] * x[0]), 1.0 - x[0]]),
+                DMatrix::from_row_slice(2, 2, &[-20.0 * x[0], 10.0, -1.0, 0.0]),
+            )
+        });
+        let m = minimise(
+            problem,
+            DVector::from_vec(vec![-1.2, 1.0]),
+            LevenbergMarquardt::default(),
+            2,
+        )
+        .unwrap();
+        assert_eq!(
+            (m.iterations, m.termination),
+            (2, Termination::IterationCap)
+        );
+        assert!(m.cost < 0.5 * (4.4f64 * 4.4 + 2.2 * 2.2));
+    }
+
+    #[test]
+    fn a_zero_residual_start_stops_at_once() {
+        let problem = Residuals(|x: &DVector<f64>| {
+            (
+                DVector::from_vec(vec![x[0] - 3.0]),
+                DMatrix::from_row_slice(1, 1, &[1.0]),
+            )
+        });
+        let m = minimise(
+            problem,
+            DVector::from_vec(vec![3.0]),
+            LevenbergMarquardt::default(),
+            10,
+        )
+        .unwrap();
+        assert_eq!(m.x[0], 3.0);
+        assert_eq!(m.termination, Termination::GradientTolerance);
+    }
+}
