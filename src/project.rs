@@ -208,6 +208,95 @@ impl Default for Annotations {
     }
 }
 
+/// The robust loss of the residuals: ρ(s) of the squared scaled residual s = (r / scale)².
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Loss {
+    /// Plain least squares, ρ(s) = s.
+    Linear,
+    /// Huber: s below 1, 2√s − 1 above.
+    Huber,
+    /// Cauchy: ln(1 + s).
+    Cauchy,
+    /// Soft L1: 2(√(1 + s) − 1).
+    SoftL1,
+}
+
+impl Loss {
+    /// ρ(s) and ρ′(s).
+    pub fn rho(self, s: f64) -> (f64, f64) {
+        match self {
+            Self::Linear => (s, 1.0),
+            Self::Huber if s <= 1.0 => (s, 1.0),
+            Self::Huber => {
+                let r = s.sqrt();
+                (2.0 * r - 1.0, 1.0 / r)
+            }
+            Self::Cauchy => (s.ln_1p(), 1.0 / (1.0 + s)),
+            Self::SoftL1 => {
+                let r = (1.0 + s).sqrt();
+                (2.0 * (r - 1.0), 1.0 / r)
+            }
+        }
+    }
+}
+
+/// How the vein-level residuals treat the level of each stroke.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Levels {
+    /// Every stroke its own level, profiled out: only "one vein per stroke" is used.
+    Free,
+    /// Strokes are crests (SPEC §4: φ ≡ ¼ mod 1 for sine and marble): the level of each is
+    /// the crest nearest its mean phase, which makes scale and offset observable.
+    Crest,
+}
+
+/// Estimator settings (`project.json` → `solver`), tcf's own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Solver {
+    /// Robust loss of every residual.
+    pub loss: Loss,
+    /// Scale of the direction residuals: the distance of the doubled-angle unit vectors,
+    /// 2 sin Δθ (0.2 ≈ 5.7°).
+    pub direction_scale: f64,
+    /// Scale of the level residuals, pixels.
+    pub level_scale_px: f64,
+    /// Spacing of direction samples along strokes, pixels.
+    pub sample_spacing_px: f64,
+    /// Samples seen more obliquely than this are dropped, degrees from the normal.
+    pub max_view_angle_deg: f64,
+    /// Level model of the last stage.
+    pub levels: Levels,
+    /// Iteration cap per stage.
+    pub max_iterations: u64,
+    /// Weight of the prior pulling every fitted parameter to its start (0: none), per
+    /// squared radian, squared log-scale or squared mesh unit.
+    pub prior_weight: f64,
+    /// Pixel stride of the colour samples.
+    pub colour_stride_px: u32,
+    /// Control points to place when the dataset has no controls.json.
+    pub control_points: u32,
+}
+
+impl Default for Solver {
+    fn default() -> Self {
+        Self {
+            loss: Loss::Cauchy,
+            direction_scale: 0.2,
+            level_scale_px: 1.5,
+            sample_spacing_px: 4.0,
+            max_view_angle_deg: 75.0,
+            levels: Levels::Crest,
+            max_iterations: 100,
+            prior_weight: 0.0,
+            colour_stride_px: 4,
+            control_points: 8,
+        }
+    }
+}
+
 /// A project.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -224,6 +313,8 @@ pub struct Project {
     pub annotations: Annotations,
     /// Pattern settings (turbulence octaves, stripe duty and softness).
     pub pattern: PatternParams,
+    /// Estimator settings.
+    pub solver: Solver,
 }
 
 impl Default for Project {
@@ -240,6 +331,7 @@ impl Default for Project {
             photos: Photos::default(),
             annotations: Annotations::default(),
             pattern: PatternParams::default(),
+            solver: Solver::default(),
         }
     }
 }
@@ -408,6 +500,37 @@ impl Project {
                 "annotations.max_length_px",
                 "a length at least min_length_px and vertex_spacing_px",
                 a.max_length_px.to_string(),
+            ));
+        }
+        let v = &self.solver;
+        for (place, value) in [
+            ("solver.direction_scale", v.direction_scale),
+            ("solver.level_scale_px", v.level_scale_px),
+            ("solver.sample_spacing_px", v.sample_spacing_px),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(bad(place, "a finite number > 0", value.to_string()));
+            }
+        }
+        if !(v.max_view_angle_deg > 0.0 && v.max_view_angle_deg < 90.0) {
+            return Err(bad(
+                "solver.max_view_angle_deg",
+                "an angle in (0, 90) degrees",
+                v.max_view_angle_deg.to_string(),
+            ));
+        }
+        if !(v.prior_weight.is_finite() && v.prior_weight >= 0.0) {
+            return Err(bad(
+                "solver.prior_weight",
+                "a finite number >= 0",
+                v.prior_weight.to_string(),
+            ));
+        }
+        if v.colour_stride_px == 0 || v.control_points == 0 {
+            return Err(bad(
+                "solver.colour_stride_px, solver.control_points",
+                "numbers >= 1",
+                format!("{}, {}", v.colour_stride_px, v.control_points),
             ));
         }
         let t = &self.pattern;

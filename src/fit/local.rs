@@ -63,17 +63,11 @@ fn inner_parts(x: &Inner) -> (f64, DVec3) {
     (x.re, DVec3::new(e[0], e[1], e[2]))
 }
 
-/// The local derivatives at world point `p` of a single-texture set, from the interpolated
-/// attributes and their gradients there. `turbulence_on`: evaluate the turbulence octaves
-/// (needed where τ ≠ 0 or τ is being fitted).
-pub fn local_derivatives(
-    kind: TextureKind,
-    params: &PatternParams,
-    p: DVec3,
+/// The local attributes of the TCF's interpolated attributes and their gradients.
+pub fn local_attributes(
     attributes: &Attributes,
     gradients: &AttributeGradients,
-    turbulence_on: bool,
-) -> LocalDerivatives {
+) -> ([f64; LOCAL], [DVec3; LOCAL]) {
     let frame = attributes.frame();
     let frame_gradient = gradients.frame();
     let values: [f64; LOCAL] = [
@@ -101,6 +95,20 @@ pub fn local_derivatives(
         row(frame_gradient.scale, 2),
         gradients.turbulence(),
     ];
+    (values, value_gradients)
+}
+
+/// The local derivatives at world point `p` of a single-texture set, from the local
+/// attributes there (`values`, indexed by [`index`]) and their world gradients.
+/// `turbulence_on`: evaluate the turbulence octaves (needed where τ ≠ 0 or τ is fitted).
+pub fn local_derivatives(
+    kind: TextureKind,
+    params: &PatternParams,
+    p: DVec3,
+    values: &[f64; LOCAL],
+    value_gradients: &[DVec3; LOCAL],
+    turbulence_on: bool,
+) -> LocalDerivatives {
     // A_a(P + δ) = A_a + ∇A_a · δ, seeded as outer variable a.
     let a: [Outer; LOCAL] =
         std::array::from_fn(|i| Outer::from_re(inner(values[i], value_gradients[i])).derivative(i));
@@ -180,6 +188,7 @@ mod tests {
         for p in [DVec3::new(0.5, 0.7, 0.2), DVec3::new(1.5, -0.3, 0.9)] {
             let e = tcf.evaluate_with_gradient(p, &mut scratch);
             let (a, g) = tcf.attributes_with_gradient(p, &mut scratch);
+            let (a, g) = local_attributes(&a, &g);
             let l = local_derivatives(TextureKind::Marble, tcf.params(), p, &a, &g, true);
             assert!((l.phase.unwrap() - e.phase.unwrap()).abs() < 1e-12);
             assert!((l.value - e.value).abs() < 1e-12);
@@ -195,6 +204,7 @@ mod tests {
         let p = DVec3::new(0.8, 0.9, 0.3);
         let mut scratch = Scratch::default();
         let (a, g) = tcf.attributes_with_gradient(p, &mut scratch);
+        let (a, g) = local_attributes(&a, &g);
         let l = local_derivatives(TextureKind::Marble, tcf.params(), p, &a, &g, true);
         // The scratch holds the weights and their gradients of that evaluation.
         let (w, grad_w) = (scratch.weights()[1], scratch.weight_gradient(1));

@@ -1,0 +1,346 @@
+//! Observations from annotated strokes, tied to the surface.
+//!
+//! Each stroke gives two kinds of samples, both back-projected through the camera (lens
+//! distortion removed) to the first mesh hit:
+//! - **direction samples** every `sample_spacing_px` along its length, each with the
+//!   direction of the stroke segment it lies on;
+//! - **level samples** at the vertices the person placed, which all lie on one vein.
+//!
+//! Samples that miss the mesh, fall outside the photograph's mask or see the surface more
+//! obliquely than `max_view_angle_deg` are dropped and counted. The weights of every
+//! control point and their gradients are computed once per sample: positions are fixed
+//! while the attributes are fitted.
+
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::geometry::camera::PosedCamera;
+use crate::observe::back_project;
+use crate::tcf::{Scratch, WeightKernel};
+
+use super::dataset::Dataset;
+
+/// One sample on the surface.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Photograph index.
+    pub photo: usize,
+    /// Stroke index over the whole dataset.
+    pub stroke: usize,
+    /// The pixel, COLMAP convention.
+    pub pixel: DVec2,
+    /// Surface point, world frame, mesh units.
+    pub position: DVec3,
+    /// Unit geometric normal, facing the camera.
+    pub normal: DVec3,
+    /// `∂pixel/∂world`: rows are the world gradients of pixel x and y.
+    pub pixel_rows: [DVec3; 2],
+    /// The image gradient of a world gradient g is `(rows[0]·g, rows[1]·g)`, per pixel
+    /// (the quantity sliding over the surface as the pixel moves).
+    pub image_gradient_rows: [DVec3; 2],
+    /// Unit stroke direction in the image (direction samples).
+    pub tangent: DVec2,
+    /// |cos| of the angle between the view ray and the normal.
+    pub view_cosine: f64,
+}
+
+impl Sample {
+    /// The image direction of a world vector lying in the tangent plane.
+    pub fn image_vector(&self, v: DVec3) -> DVec2 {
+        DVec2::new(self.pixel_rows[0].dot(v), self.pixel_rows[1].dot(v))
+    }
+
+    /// The tangent-plane vector whose image is `t` (the stroke direction carried back
+    /// onto the surface): `T (J T)⁻¹ t`, T a tangent basis, unnormalised.
+    pub fn surface_vector(&self, t: DVec2) -> DVec3 {
+        let t1 = self.normal.any_orthonormal_vector();
+        let t2 = self.normal.cross(t1);
+        let (a, b) = (self.pixel_rows[0].dot(t1), self.pixel_rows[0].dot(t2));
+        let (c, d) = (self.pixel_rows[1].dot(t1), self.pixel_rows[1].dot(t2));
+        let det = a * d - b * c;
+        let alpha = (d * t.x - b * t.y) / det;
+        let beta = (-c * t.x + a * t.y) / det;
+        t1 * alpha + t2 * beta
+    }
+}
+
+/// Where the samples of a stroke are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StrokeSamples {
+    /// Photograph index.
+    pub photo: usize,
+    /// Index of the stroke in its photograph's file.
+    pub index: usize,
+    /// Range in [`Observations::levels`].
+    pub levels: std::ops::Range<usize>,
+    /// Range in [`Observations::directions`].
+    pub directions: std::ops::Range<usize>,
+}
+
+/// Why samples were left out.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct Dropped {
+    /// The ray missed the mesh.
+    pub missed_mesh: usize,
+    /// Outside the photograph's mask.
+    pub outside_mask: usize,
+    /// Seen too obliquely.
+    pub grazing: usize,
+    /// Strokes left with fewer than two level samples (their level samples dropped).
+    pub short_strokes: usize,
+}
+
+/// Every sample of a dataset, with the weights of each control point.
+#[derive(Debug, Clone)]
+pub struct Observations {
+    /// Direction samples.
+    pub directions: Vec<Sample>,
+    /// Level samples (stroke vertices).
+    pub levels: Vec<Sample>,
+    /// Per stroke, its samples.
+    pub strokes: Vec<StrokeSamples>,
+    /// Control points.
+    pub control_points: usize,
+    /// `w_j` per direction sample, row-major (sample × control point).
+    pub direction_weights: Vec<f64>,
+    /// `∇w_j` per direction sample.
+    pub direction_weight_gradients: Vec<DVec3>,
+    /// `w_j` per level sample.
+    pub level_weights: Vec<f64>,
+    /// `∇w_j` per level sample.
+    pub level_weight_gradients: Vec<DVec3>,
+    /// What was left out.
+    pub dropped: Dropped,
+}
+
+/// How samples are taken.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamplingSettings {
+    /// Spacing of direction samples along a stroke, pixels.
+    pub spacing_px: f64,
+    /// Largest angle between view ray and normal, degrees.
+    pub max_view_angle_deg: f64,
+}
+
+enum Outcome {
+    Kept(Sample),
+    Missed,
+    OutsideMask,
+    Grazing,
+}
+
+/// Back-projects one pixel into a sample.
+fn sample_at(
+    dataset: &Dataset,
+    photo: usize,
+    camera: &PosedCamera,
+    pixel: DVec2,
+    tangent: DVec2,
+    min_cosine: f64,
+) -> Outcome {
+    if !dataset.photos[photo].in_mask(pixel) {
+        return Outcome::OutsideMask;
+    }
+    let Some(surface) = back_project(camera, &dataset.bvh, &dataset.mesh, pixel) else {
+        return Outcome::Missed;
+    };
+    let Some((_, view)) = camera.ray(pixel) else {
+        return Outcome::Missed;
+    };
+    let n = surface.geometric_normal;
+    let view_cosine = n.dot(view).abs();
+    if view_cosine < min_cosine {
+        return Outcome::Grazing;
+    }
+    let Some((_, [jx, jy])) = camera
+        .intrinsics
+        .project_with_jacobian(camera.pose.camera_from_world(surface.position))
+    else {
+        return Outcome::Missed;
+    };
+    let r = camera.pose.camera_from_world_rotation().transpose();
+    let (wx, wy) = (r * jx, r * jy);
+    let t1 = n.any_orthonormal_vector();
+    let t2 = n.cross(t1);
+    let (a, b, c, d) = (wx.dot(t1), wx.dot(t2), wy.dot(t1), wy.dot(t2));
+    let det = a * d - b * c;
+    if !(det.is_finite() && det != 0.0) {
+        return Outcome::Grazing;
+    }
+    Outcome::Kept(Sample {
+        photo,
+        stroke: 0,
+        pixel,
+        position: surface.position,
+        normal: n,
+        pixel_rows: [wx, wy],
+        image_gradient_rows: [(t1 * d - t2 * c) / det, (t2 * a - t1 * b) / det],
+        tangent,
+        view_cosine,
+    })
+}
+
+/// Points every `spacing` along a polyline (at s/2, 3s/2, …) with their segment's unit
+/// direction.
+fn along(points: &[DVec2], spacing: f64) -> Vec<(DVec2, DVec2)> {
+    let mut out = Vec::new();
+    let mut next = 0.5 * spacing;
+    let mut travelled = 0.0;
+    for s in points.windows(2) {
+        let length = s[0].distance(s[1]);
+        if length == 0.0 {
+            continue;
+        }
+        let direction = (s[1] - s[0]) / length;
+        while next <= travelled + length {
+            out.push((s[0] + direction * (next - travelled), direction));
+            next += spacing;
+        }
+        travelled += length;
+    }
+    out
+}
+
+impl Observations {
+    /// Samples every stroke of `dataset`, with the weights of `kernel`'s control points.
+    pub fn new(dataset: &Dataset, kernel: &WeightKernel, settings: &SamplingSettings) -> Self {
+        let min_cosine = settings.max_view_angle_deg.to_radians().cos();
+        // (photo, stroke index, points) for every stroke, in order.
+        let strokes: Vec<(usize, usize, &Vec<DVec2>)> = dataset
+            .photos
+            .iter()
+            .enumerate()
+            .flat_map(|(p, photo)| {
+                photo
+                    .strokes
+                    .iter()
+                    .enumerate()
+                    .map(move |(i, s)| (p, i, s))
+            })
+            .collect();
+        let per_stroke: Vec<(Vec<Outcome>, Vec<Outcome>)> = strokes
+            .par_iter()
+            .map(|&(p, _, points)| {
+                let camera = &dataset.photos[p].camera;
+                let vertices = points
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &v)| {
+                        let neighbour = points[if k + 1 < points.len() { k + 1 } else { k - 1 }];
+                        let t = (neighbour - v).normalize_or_zero();
+                        sample_at(dataset, p, camera, v, t, min_cosine)
+                    })
+                    .collect();
+                let directions = along(points, settings.spacing_px)
+                    .into_iter()
+                    .map(|(pixel, t)| sample_at(dataset, p, camera, pixel, t, min_cosine))
+                    .collect();
+                (vertices, directions)
+            })
+            .collect();
+        let mut out = Observations {
+            directions: Vec::new(),
+            levels: Vec::new(),
+            strokes: Vec::new(),
+            control_points: kernel.len(),
+            direction_weights: Vec::new(),
+            direction_weight_gradients: Vec::new(),
+            level_weights: Vec::new(),
+            level_weight_gradients: Vec::new(),
+            dropped: Dropped::default(),
+        };
+        for (s, ((photo, index, _), (vertices, directions))) in
+            strokes.iter().zip(per_stroke).enumerate()
+        {
+            let keep = |outcomes: Vec<Outcome>, dropped: &mut Dropped| -> Vec<Sample> {
+                outcomes
+                    .into_iter()
+                    .filter_map(|o| match o {
+                        Outcome::Kept(mut sample) => {
+                            sample.stroke = s;
+                            Some(sample)
+                        }
+                        Outcome::Missed => {
+                            dropped.missed_mesh += 1;
+                            None
+                        }
+                        Outcome::OutsideMask => {
+                            dropped.outside_mask += 1;
+                            None
+                        }
+                        Outcome::Grazing => {
+                            dropped.grazing += 1;
+                            None
+                        }
+                    })
+                    .collect()
+            };
+            let mut levels = keep(vertices, &mut out.dropped);
+            let directions = keep(directions, &mut out.dropped);
+            if levels.len() < 2 {
+                out.dropped.short_strokes += 1;
+                levels.clear();
+            }
+            let level_start = out.levels.len();
+            let direction_start = out.directions.len();
+            out.levels.extend(levels);
+            out.directions.extend(directions);
+            out.strokes.push(StrokeSamples {
+                photo: *photo,
+                index: *index,
+                levels: level_start..out.levels.len(),
+                directions: direction_start..out.directions.len(),
+            });
+        }
+        (out.direction_weights, out.direction_weight_gradients) =
+            weight_table(kernel, &out.directions);
+        (out.level_weights, out.level_weight_gradients) = weight_table(kernel, &out.levels);
+        out
+    }
+}
+
+/// The weights and weight gradients of every control point at every sample.
+fn weight_table(kernel: &WeightKernel, samples: &[Sample]) -> (Vec<f64>, Vec<DVec3>) {
+    let n = kernel.len();
+    let rows: Vec<(Vec<f64>, Vec<DVec3>)> = samples
+        .par_iter()
+        .map_init(Scratch::default, |scratch, s| {
+            kernel.evaluate_with_gradient(s.position, scratch);
+            (
+                scratch.weights().to_vec(),
+                (0..n).map(|j| scratch.weight_gradient(j)).collect(),
+            )
+        })
+        .collect();
+    let mut weights = Vec::with_capacity(samples.len() * n);
+    let mut gradients = Vec::with_capacity(samples.len() * n);
+    for (w, g) in rows {
+        weights.extend(w);
+        gradients.extend(g);
+    }
+    (weights, gradients)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_fall_every_spacing_with_their_segment_direction() {
+        let line = [DVec2::ZERO, DVec2::new(10.0, 0.0), DVec2::new(10.0, 10.0)];
+        let s = along(&line, 4.0);
+        let positions: Vec<DVec2> = s.iter().map(|(p, _)| *p).collect();
+        assert_eq!(
+            positions,
+            vec![
+                DVec2::new(2.0, 0.0),
+                DVec2::new(6.0, 0.0),
+                DVec2::new(10.0, 0.0),
+                DVec2::new(10.0, 4.0),
+                DVec2::new(10.0, 8.0)
+            ]
+        );
+        assert_eq!(s[3].1, DVec2::Y);
+    }
+}

@@ -1,0 +1,496 @@
+//! The geometric least-squares problem: the control points' rotations, scales, offsets and
+//! turbulence fitted to the direction and level samples of the strokes.
+//!
+//! **Parameters**, per control point in this order, for each field being fitted: rotation
+//! (3 angles, radians), scale as ln s (3, so it stays positive), offset (3, mesh units),
+//! turbulence τ (1, clipped at 0).
+//!
+//! **Direction residuals** (two per sample): the model's vein direction in the image is
+//! `m = J (n × ∇φ)`, J the camera's ∂pixel/∂world; strokes are undirected, so the residual
+//! is the difference of the doubled-angle unit vectors `(cos 2θ, sin 2θ)` of m and of the
+//! stroke. **Level residuals** (one per stroke vertex): `(φ_k − c_s) / |∇φ_k|_image`, the
+//! distance in pixels of vertex k from the stroke's level set, with `c_s` the stroke's
+//! level profiled out ([`Levels::Free`]) or the crest nearest its mean ([`Levels::Crest`]).
+//! The image gradient in the denominator is taken at the current parameters and held in
+//! the Jacobian.
+//!
+//! Every residual block r is robustly weighted: its cost is `½ σ² ρ(|r|²/σ²)` and its rows
+//! enter the normal equations scaled by `√ρ′`.
+
+use glam::{DVec2, DVec3};
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+use crate::project::{FitField, Levels, Loss};
+use crate::tcf::ControlSet;
+use crate::texture::{PatternParams, TextureKind};
+
+use super::lm::{Linearisation, NormalEquations};
+use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
+use super::observations::{Observations, Sample};
+
+/// The geometric fields a [`Layout`] can hold, in parameter order.
+pub const GEOMETRIC_FIELDS: [FitField; 4] = [
+    FitField::Rotation,
+    FitField::Scale,
+    FitField::Offset,
+    FitField::Turbulence,
+];
+
+/// Which fields of every control point are parameters, and where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    /// The fitted geometric fields, in [`GEOMETRIC_FIELDS`] order.
+    pub fields: Vec<FitField>,
+    /// Control points.
+    pub points: usize,
+    /// Per parameter of one point: its local attribute index.
+    locals: Vec<usize>,
+}
+
+impl Layout {
+    /// The layout of `fields` (others ignored) over `points` control points.
+    pub fn new(fields: &[FitField], points: usize) -> Self {
+        let fields: Vec<FitField> = GEOMETRIC_FIELDS
+            .iter()
+            .copied()
+            .filter(|f| fields.contains(f))
+            .collect();
+        let mut locals = Vec::new();
+        for f in &fields {
+            match f {
+                FitField::Rotation => locals.extend(index::ROTATION..index::ROTATION + 3),
+                FitField::Scale => locals.extend(index::SCALE..index::SCALE + 3),
+                FitField::Offset => locals.extend(index::OFFSET..index::OFFSET + 3),
+                FitField::Turbulence => locals.push(index::TURBULENCE),
+                _ => {}
+            }
+        }
+        Self {
+            fields,
+            points,
+            locals,
+        }
+    }
+
+    /// Parameters per control point.
+    pub fn per_point(&self) -> usize {
+        self.locals.len()
+    }
+
+    /// Parameters in all.
+    pub fn len(&self) -> usize {
+        self.per_point() * self.points
+    }
+
+    /// Whether there is nothing to fit.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The local attribute of parameter `k` of a point.
+    pub fn local(&self, k: usize) -> usize {
+        self.locals[k]
+    }
+
+    /// The parameter vector of a set.
+    pub fn pack(&self, set: &ControlSet) -> DVector<f64> {
+        let mut x = DVector::zeros(self.len());
+        for (j, p) in set.control_points.iter().enumerate() {
+            for (k, &local) in self.locals.iter().enumerate() {
+                x[j * self.per_point() + k] = match local {
+                    l if l >= index::SCALE && l < index::SCALE + 3 => {
+                        p.scale[l - index::SCALE].ln()
+                    }
+                    l if l >= index::ROTATION && l < index::ROTATION + 3 => {
+                        p.rotation[l - index::ROTATION].to_radians()
+                    }
+                    l if l < index::OFFSET + 3 => p.offset[l - index::OFFSET],
+                    _ => p.turbulence,
+                };
+            }
+        }
+        x
+    }
+
+    /// Writes the parameters into a set (degrees, scales, τ clipped at 0).
+    pub fn unpack(&self, x: &DVector<f64>, set: &mut ControlSet) {
+        for (j, p) in set.control_points.iter_mut().enumerate() {
+            for (k, &local) in self.locals.iter().enumerate() {
+                let v = x[j * self.per_point() + k];
+                match local {
+                    l if l >= index::SCALE && l < index::SCALE + 3 => {
+                        p.scale[l - index::SCALE] = v.exp();
+                    }
+                    l if l >= index::ROTATION && l < index::ROTATION + 3 => {
+                        p.rotation[l - index::ROTATION] = v.to_degrees();
+                    }
+                    l if l < index::OFFSET + 3 => p.offset[l - index::OFFSET] = v,
+                    _ => p.turbulence = v.max(0.0),
+                }
+            }
+        }
+    }
+}
+
+/// The local attributes of every control point of a set (radians), and `∂A/∂θ` of each
+/// parameter.
+fn point_attributes(set: &ControlSet, layout: &Layout) -> (Vec<[f64; LOCAL]>, Vec<f64>) {
+    let attributes: Vec<[f64; LOCAL]> = set
+        .control_points
+        .iter()
+        .map(|p| {
+            let mut a = [0.0; LOCAL];
+            for i in 0..3 {
+                a[index::OFFSET + i] = p.offset[i];
+                a[index::ROTATION + i] = p.rotation[i].to_radians();
+                a[index::SCALE + i] = p.scale[i];
+            }
+            a[index::TURBULENCE] = p.turbulence;
+            a
+        })
+        .collect();
+    let mut factors = Vec::with_capacity(layout.len());
+    for a in &attributes {
+        for k in 0..layout.per_point() {
+            let local = layout.local(k);
+            // d s / d ln s = s; every other parameter is its attribute.
+            factors.push(if (index::SCALE..index::SCALE + 3).contains(&local) {
+                a[local]
+            } else {
+                1.0
+            });
+        }
+    }
+    (attributes, factors)
+}
+
+/// Which residuals a stage uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResidualSettings {
+    /// Use direction samples.
+    pub directions: bool,
+    /// Use level samples, with this level model.
+    pub levels: Option<Levels>,
+    /// The crest level (φ ≡ crest mod 1) for [`Levels::Crest`].
+    pub crest: f64,
+    /// The robust loss.
+    pub loss: Loss,
+    /// Scale of direction residuals.
+    pub direction_scale: f64,
+    /// Scale of level residuals, pixels.
+    pub level_scale_px: f64,
+    /// Weight of the prior towards the start.
+    pub prior_weight: f64,
+}
+
+/// The problem of one stage.
+pub struct GeometricProblem<'a> {
+    /// The samples.
+    pub observations: &'a Observations,
+    /// The parameters.
+    pub layout: Layout,
+    /// The set the parameters are written into (its other fields stay).
+    pub base: ControlSet,
+    /// The texture id (one per set).
+    pub kind: TextureKind,
+    /// Pattern settings.
+    pub params: PatternParams,
+    /// Whether turbulence octaves are evaluated.
+    pub turbulence_on: bool,
+    /// What residuals to use.
+    pub settings: ResidualSettings,
+    /// The start, for the prior.
+    pub start: DVector<f64>,
+}
+
+/// Residual blocks of one sample or stroke: residuals, their Jacobian rows (row-major,
+/// `len()` columns each) and the block's robust cost.
+#[derive(Default)]
+struct Rows {
+    residuals: Vec<f64>,
+    jacobian: Vec<f64>,
+    cost: f64,
+}
+
+impl GeometricProblem<'_> {
+    /// The set at parameters `x`.
+    pub fn set_at(&self, x: &DVector<f64>) -> ControlSet {
+        let mut set = self.base.clone();
+        self.layout.unpack(x, &mut set);
+        set
+    }
+
+    /// Local derivatives at a sample whose weights are `w` and `gw`.
+    fn local(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        sample: &Sample,
+        w: &[f64],
+        gw: &[DVec3],
+    ) -> LocalDerivatives {
+        let mut a = [0.0; LOCAL];
+        let mut ga = [DVec3::ZERO; LOCAL];
+        for (j, point) in attributes.iter().enumerate() {
+            for l in 0..LOCAL {
+                a[l] += w[j] * point[l];
+                ga[l] += gw[j] * point[l];
+            }
+        }
+        local_derivatives(
+            self.kind,
+            &self.params,
+            sample.position,
+            &a,
+            &ga,
+            self.turbulence_on,
+        )
+    }
+
+    /// Every residual block at `x`; Jacobian rows only when asked.
+    fn rows(&self, x: &DVector<f64>, with_jacobian: bool) -> Vec<Rows> {
+        let set = self.set_at(x);
+        let (attributes, factors) = point_attributes(&set, &self.layout);
+        let obs = self.observations;
+        let n = obs.control_points;
+        let s = &self.settings;
+        let p = self.layout.len();
+        let per_point = self.layout.per_point();
+        let mut blocks: Vec<Rows> = Vec::new();
+        if s.directions {
+            blocks.par_extend(obs.directions.par_iter().enumerate().map(|(i, sample)| {
+                let (w, gw) = (
+                    &obs.direction_weights[i * n..(i + 1) * n],
+                    &obs.direction_weight_gradients[i * n..(i + 1) * n],
+                );
+                let l = self.local(&attributes, sample, w, gw);
+                let mut rows = Rows::default();
+                if l.phase.is_none() {
+                    return rows;
+                }
+                let ax = sample.pixel_rows[0].cross(sample.normal);
+                let ay = sample.pixel_rows[1].cross(sample.normal);
+                let m = DVec2::new(ax.dot(l.phase_gradient), ay.dot(l.phase_gradient));
+                let q = m.length_squared();
+                if !(q > 1e-300 && q.is_finite()) {
+                    return rows;
+                }
+                let u = DVec2::new(m.x * m.x - m.y * m.y, 2.0 * m.x * m.y) / q;
+                let t = sample.tangent;
+                let target = DVec2::new(t.x * t.x - t.y * t.y, 2.0 * t.x * t.y);
+                let r = u - target;
+                let scale2 = s.direction_scale * s.direction_scale;
+                let (rho, drho) = s.loss.rho(r.length_squared() / scale2);
+                let root = drho.sqrt();
+                rows.cost = 0.5 * scale2 * rho;
+                rows.residuals = vec![root * r.x, root * r.y];
+                if with_jacobian {
+                    let q2 = q * q;
+                    // ∂u/∂m, then ∂u/∂∇φ = ∂u/∂m · [axᵀ; ayᵀ].
+                    let (u0x, u0y) = (4.0 * m.x * m.y * m.y / q2, -4.0 * m.y * m.x * m.x / q2);
+                    let (u1x, u1y) = (
+                        2.0 * m.y * (m.y * m.y - m.x * m.x) / q2,
+                        2.0 * m.x * (m.x * m.x - m.y * m.y) / q2,
+                    );
+                    let e0 = (ax * u0x + ay * u0y) * root;
+                    let e1 = (ax * u1x + ay * u1y) * root;
+                    let mut jac = vec![0.0; 2 * p];
+                    for j in 0..n {
+                        if w[j] == 0.0 && gw[j] == DVec3::ZERO {
+                            continue;
+                        }
+                        for k in 0..per_point {
+                            let a = self.layout.local(k);
+                            let dg = l.dphase_gradient[a] * w[j] + gw[j] * l.dphase[a];
+                            let f = factors[j * per_point + k];
+                            jac[j * per_point + k] = e0.dot(dg) * f;
+                            jac[p + j * per_point + k] = e1.dot(dg) * f;
+                        }
+                    }
+                    rows.jacobian = jac;
+                }
+                rows
+            }));
+        }
+        if let Some(levels) = s.levels {
+            blocks.par_extend(obs.strokes.par_iter().map(|stroke| {
+                let mut rows = Rows::default();
+                let range = stroke.levels.clone();
+                if range.len() < 2 {
+                    return rows;
+                }
+                // φ, image-gradient magnitude and ∂φ/∂θ at every vertex.
+                let mut vertices = Vec::with_capacity(range.len());
+                for i in range {
+                    let sample = &obs.levels[i];
+                    let (w, gw) = (
+                        &obs.level_weights[i * n..(i + 1) * n],
+                        &obs.level_weight_gradients[i * n..(i + 1) * n],
+                    );
+                    let l = self.local(&attributes, sample, w, gw);
+                    let Some(phi) = l.phase else { continue };
+                    let g = DVec2::new(
+                        sample.image_gradient_rows[0].dot(l.phase_gradient),
+                        sample.image_gradient_rows[1].dot(l.phase_gradient),
+                    )
+                    .length();
+                    if !(g > 1e-12 && g.is_finite()) {
+                        continue;
+                    }
+                    let mut d = Vec::new();
+                    if with_jacobian {
+                        d = vec![0.0; p];
+                        for j in 0..n {
+                            for k in 0..per_point {
+                                let a = self.layout.local(k);
+                                d[j * per_point + k] =
+                                    w[j] * l.dphase[a] * factors[j * per_point + k];
+                            }
+                        }
+                    }
+                    vertices.push((phi, g, d));
+                }
+                if vertices.len() < 2 {
+                    return rows;
+                }
+                let weights: Vec<f64> = vertices.iter().map(|v| 1.0 / (v.1 * v.1)).collect();
+                let total: f64 = weights.iter().sum();
+                let mean = vertices
+                    .iter()
+                    .zip(&weights)
+                    .map(|(v, u)| v.0 * u)
+                    .sum::<f64>()
+                    / total;
+                let (level, mean_derivative) = match levels {
+                    Levels::Free => {
+                        let mut md = vec![0.0; if with_jacobian { p } else { 0 }];
+                        for (v, u) in vertices.iter().zip(&weights) {
+                            for (m, d) in md.iter_mut().zip(&v.2) {
+                                *m += d * u / total;
+                            }
+                        }
+                        (mean, Some(md))
+                    }
+                    Levels::Crest => (s.crest + (mean - s.crest).round(), None),
+                };
+                let scale2 = s.level_scale_px * s.level_scale_px;
+                for (phi, g, d) in &vertices {
+                    let r = (phi - level) / g;
+                    let (rho, drho) = s.loss.rho(r * r / scale2);
+                    let root = drho.sqrt();
+                    rows.cost += 0.5 * scale2 * rho;
+                    rows.residuals.push(root * r);
+                    if with_jacobian {
+                        match &mean_derivative {
+                            Some(md) => rows
+                                .jacobian
+                                .extend(d.iter().zip(md).map(|(a, b)| root * (a - b) / g)),
+                            None => rows.jacobian.extend(d.iter().map(|a| root * a / g)),
+                        }
+                    }
+                }
+                rows
+            }));
+        }
+        if s.prior_weight > 0.0 {
+            let root = s.prior_weight.sqrt();
+            let mut rows = Rows::default();
+            for i in 0..p {
+                let r = root * (x[i] - self.start[i]);
+                rows.cost += 0.5 * r * r;
+                rows.residuals.push(r);
+                if with_jacobian {
+                    let mut row = vec![0.0; p];
+                    row[i] = root;
+                    rows.jacobian.extend(row);
+                }
+            }
+            blocks.push(rows);
+        }
+        blocks
+    }
+
+    /// The weighted residuals and Jacobian at `x` (for tests and the uncertainty).
+    pub fn jacobian(&self, x: &DVector<f64>) -> (DVector<f64>, DMatrix<f64>) {
+        let blocks = self.rows(x, true);
+        let residuals: Vec<f64> = blocks.iter().flat_map(|b| b.residuals.clone()).collect();
+        let data: Vec<f64> = blocks.iter().flat_map(|b| b.jacobian.clone()).collect();
+        let m = residuals.len();
+        (
+            DVector::from_vec(residuals),
+            DMatrix::from_row_slice(m, self.layout.len(), &data),
+        )
+    }
+
+    /// Residual count at `x`.
+    pub fn residual_count(&self, x: &DVector<f64>) -> usize {
+        self.rows(x, false).iter().map(|b| b.residuals.len()).sum()
+    }
+}
+
+impl NormalEquations for GeometricProblem<'_> {
+    fn cost(&self, x: &DVector<f64>) -> Result<f64, argmin::core::Error> {
+        let cost: f64 = self.rows(x, false).iter().map(|b| b.cost).sum();
+        Ok(if cost.is_finite() {
+            cost
+        } else {
+            f64::INFINITY
+        })
+    }
+
+    fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, argmin::core::Error> {
+        let blocks = self.rows(x, true);
+        let cost: f64 = blocks.iter().map(|b| b.cost).sum();
+        let (r, j) = {
+            let residuals: Vec<f64> = blocks
+                .iter()
+                .flat_map(|b| b.residuals.iter().copied())
+                .collect();
+            let data: Vec<f64> = blocks
+                .iter()
+                .flat_map(|b| b.jacobian.iter().copied())
+                .collect();
+            let m = residuals.len();
+            (
+                DVector::from_vec(residuals),
+                DMatrix::from_row_slice(m, self.layout.len(), &data),
+            )
+        };
+        // Normal equations by matrix multiplication (GEMM), not `tr_mul`'s dot products.
+        let jt = j.transpose();
+        Ok(Linearisation {
+            cost,
+            gradient: &jt * &r,
+            hessian: &jt * &j,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_pack_and_unpack_in_file_units() {
+        let mut set = ControlSet::from_json(
+            r#"{"control_points": [{"position": [0, 0, 0], "rotation": [10, 20, 30], "scale": [2, 3, 4], "offset": [1, 2, 3], "turbulence": 0.5},
+                                   {"position": [1, 0, 0]}]}"#,
+            std::path::Path::new("c.json"),
+        )
+        .unwrap();
+        let layout = Layout::new(&[FitField::Scale, FitField::Rotation, FitField::Colour1], 2);
+        assert_eq!((layout.per_point(), layout.len()), (6, 12));
+        let x = layout.pack(&set);
+        assert!((x[0] - 10f64.to_radians()).abs() < 1e-15);
+        assert!((x[3] - 2f64.ln()).abs() < 1e-15);
+        let before = set.clone();
+        layout.unpack(&x, &mut set);
+        for (a, b) in set.control_points.iter().zip(&before.control_points) {
+            for i in 0..3 {
+                assert!((a.rotation[i] - b.rotation[i]).abs() < 1e-12);
+                assert!((a.scale[i] - b.scale[i]).abs() < 1e-12);
+            }
+            assert_eq!(a.offset, b.offset);
+        }
+    }
+}
