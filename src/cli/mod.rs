@@ -2,6 +2,7 @@
 //! library's types before any work starts. Nothing in the library imports this module.
 
 mod eval;
+mod fit;
 mod render;
 mod simulate;
 mod slice;
@@ -59,6 +60,16 @@ pub enum Command {
     /// same points with the fitted fields at their defaults), project.json and
     /// simulation.json (the seed and which strokes are outliers).
     Simulate(simulate::SimulateArgs),
+    /// Fit a control set to a dataset's annotated photographs; write DIR/controls.json
+    /// and DIR/summary.json.
+    ///
+    /// Starts from the dataset's controls.json (or places `solver.control_points` points
+    /// over the annotated surface), finds a global start from the strokes, then fits the
+    /// fields project.json lists under `fit` by Levenberg–Marquardt on the stroke
+    /// directions and vein levels, and the colours in closed form from the photographs.
+    /// A fit that stops without converging is written all the same, marked so in its
+    /// summary.
+    Fit(fit::FitArgs),
 }
 
 /// The pattern settings a scene may change, as flags.
@@ -121,5 +132,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Slice(args) => slice::run(&args),
         Command::Render(args) => render::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Fit(args) => fit::run(&args),
     }
 }

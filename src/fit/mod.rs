@@ -1,8 +1,640 @@
 //! The estimator (`tcf fit`): control-point attributes fitted to annotated photographs by
 //! nonlinear least squares on the TCF's own output.
+//!
+//! The stages, each reported in the summary:
+//! 1. **start**: the global start of [`init`] (vein normals from the stroke tangents,
+//!    periods and crests from the strokes' spacing) for sine, marble and stripes;
+//! 2. **directions**: rotations (and anisotropic scales, turbulence) from the direction
+//!    samples and the free-level residuals, which do not depend on the scale along the
+//!    vein normal;
+//! 3. **crests**: every geometric field from directions and crest-level residuals
+//!    (`solver.levels = "crest"`), which see the vein spacing and placement;
+//! 4. **colours**: the palette in closed form from the photographs ([`colours`]).
+//!
+//! Positions stay where the user placed them. Parameters the observations cannot see are
+//! found from the last Jacobian, held at their start (the solver never moves them) and
+//! reported with `null` uncertainty.
 
+pub mod colours;
 pub mod dataset;
+pub mod init;
 pub mod lm;
 pub mod local;
 pub mod observations;
 pub mod problem;
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use crate::colour::{rgb_linear_to_srgb, rgb_srgb_to_linear};
+use crate::error::{Error, InputError, Result};
+use crate::project::{FitField, Levels, Project};
+use crate::simulate::crest_level;
+use crate::tcf::control_set::Uncertainty;
+use crate::tcf::{ControlPoint, ControlSet, Tcf, WeightKernel};
+use crate::texture::TextureKind;
+
+use dataset::Dataset;
+use lm::{LevenbergMarquardt, Termination, minimise};
+use observations::{Dropped, Observations, SamplingSettings};
+use problem::{GeometricProblem, Layout, ResidualSettings};
+
+/// The summary.json format version.
+pub const SUMMARY_VERSION: u32 = 1;
+
+/// One stage of the fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageSummary {
+    /// What it fitted.
+    pub name: String,
+    /// Parameters.
+    pub parameters: usize,
+    /// Residuals.
+    pub residuals: usize,
+    /// Iterations.
+    pub iterations: u64,
+    /// Cost at the start and the end.
+    pub start_cost: f64,
+    /// Cost at the end.
+    pub end_cost: f64,
+    /// Why it stopped (`null` for closed-form stages).
+    pub termination: Option<Termination>,
+    /// Cost after every iteration, the start first.
+    pub cost_history: Vec<f64>,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// A parameter the observations do not determine.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Unobservable {
+    /// Control-point index.
+    pub control_point: usize,
+    /// The field.
+    pub field: FitField,
+    /// The component (0–2; 0 for turbulence).
+    pub component: usize,
+}
+
+/// Observation counts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObservationSummary {
+    /// Strokes read.
+    pub strokes: usize,
+    /// Direction samples used.
+    pub direction_samples: usize,
+    /// Level samples used.
+    pub level_samples: usize,
+    /// Colour samples used.
+    pub colour_samples: usize,
+    /// What was dropped and why.
+    pub dropped: Dropped,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FitSummary {
+    /// Format version.
+    pub version: u32,
+    /// Whether every stage converged.
+    pub converged: bool,
+    /// Why the last iterative stage stopped.
+    pub termination: Option<Termination>,
+    /// The stages, in order.
+    pub stages: Vec<StageSummary>,
+    /// Observations.
+    pub observations: ObservationSummary,
+    /// Parameters not determined by the observations.
+    pub unobservable: Vec<Unobservable>,
+    /// RMS of the colour residuals, linear units (`null` without a colour stage).
+    pub colour_rms: Option<f64>,
+    /// Total wall time, seconds.
+    pub seconds: f64,
+}
+
+/// A fitted set and its summary.
+pub struct FitOutcome {
+    /// The fitted control set, with uncertainties and a `fit` summary.
+    pub controls: ControlSet,
+    /// The summary.
+    pub summary: FitSummary,
+}
+
+/// Control points placed by farthest-point sampling over the annotated surface, with
+/// SPEC's defaults and a radius of the mean nearest-neighbour spacing.
+pub fn place_control_points(observations_positions: &[glam::DVec3], count: usize) -> ControlSet {
+    let mut chosen: Vec<glam::DVec3> = Vec::new();
+    if let Some(first) = observations_positions.first() {
+        let centroid = observations_positions
+            .iter()
+            .fold(glam::DVec3::ZERO, |a, p| a + *p)
+            / observations_positions.len() as f64;
+        let start = observations_positions
+            .iter()
+            .min_by(|a, b| a.distance(centroid).total_cmp(&b.distance(centroid)))
+            .copied()
+            .unwrap_or(*first);
+        chosen.push(start);
+        let mut nearest: Vec<f64> = observations_positions
+            .iter()
+            .map(|p| p.distance(start))
+            .collect();
+        while chosen.len() < count {
+            let (i, d) = nearest.iter().enumerate().fold((0, -1.0), |best, (i, d)| {
+                if *d > best.1 { (i, *d) } else { best }
+            });
+            if d <= 0.0 {
+                break;
+            }
+            let p = observations_positions[i];
+            chosen.push(p);
+            for (n, q) in nearest.iter_mut().zip(observations_positions) {
+                *n = n.min(q.distance(p));
+            }
+        }
+    }
+    let spacing = if chosen.len() > 1 {
+        chosen
+            .iter()
+            .map(|p| {
+                chosen
+                    .iter()
+                    .filter(|q| *q != p)
+                    .map(|q| q.distance(*p))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .sum::<f64>()
+            / chosen.len() as f64
+    } else {
+        1.0
+    };
+    ControlSet {
+        version: crate::tcf::control_set::CONTROL_SET_VERSION,
+        order: 2.0,
+        radius: if spacing.is_finite() && spacing > 0.0 {
+            spacing
+        } else {
+            1.0
+        },
+        control_points: chosen
+            .into_iter()
+            .map(|p| ControlPoint {
+                position: p.to_array(),
+                texture: TextureKind::default(),
+                colour1: [0.0; 3],
+                colour2: [1.0; 3],
+                turbulence: 0.0,
+                scale: [1.0; 3],
+                rotation: [0.0; 3],
+                offset: [0.0; 3],
+                uncertainty: None,
+            })
+            .collect(),
+        fit: None,
+    }
+}
+
+fn geometric_settings(project: &Project, levels: Option<Levels>, crest: f64) -> ResidualSettings {
+    let s = &project.solver;
+    ResidualSettings {
+        directions: true,
+        levels,
+        crest,
+        loss: s.loss,
+        direction_scale: s.direction_scale,
+        level_scale_px: s.level_scale_px,
+        prior_weight: s.prior_weight,
+    }
+}
+
+/// Observability and standard deviations of the parameters at the end of a stage: from
+/// the column-scaled `JᵀJ`, eigenvalues below 1e-9 of the largest are the unseen
+/// directions; a parameter mostly in them (or in no residual) is unobservable. The
+/// covariance is `σ² (JᵀJ)⁺` on the seen subspace, σ² the residual variance.
+fn observability(jacobian: &DMatrix<f64>, cost: f64) -> (Vec<bool>, Vec<Option<f64>>) {
+    let p = jacobian.ncols();
+    let m = jacobian.nrows();
+    let jt = jacobian.transpose();
+    let h = &jt * jacobian;
+    let max_diagonal = (0..p).map(|i| h[(i, i)]).fold(0.0, f64::max);
+    if p == 0 || max_diagonal <= 0.0 {
+        return (vec![false; p], vec![None; p]);
+    }
+    let scale: Vec<f64> = (0..p)
+        .map(|i| {
+            let d = h[(i, i)];
+            if d > 1e-14 * max_diagonal {
+                1.0 / d.sqrt()
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let scaled = DMatrix::from_fn(p, p, |i, j| h[(i, j)] * scale[i] * scale[j]);
+    let eigen = scaled.symmetric_eigen();
+    let largest = eigen.eigenvalues.iter().copied().fold(0.0, f64::max);
+    let seen: Vec<bool> = eigen
+        .eigenvalues
+        .iter()
+        .map(|&l| l > 1e-9 * largest)
+        .collect();
+    let rank = seen.iter().filter(|s| **s).count();
+    let sigma2 = 2.0 * cost / (m as f64 - rank as f64).max(1.0);
+    let mut observable = vec![true; p];
+    let mut deviation = vec![None; p];
+    for i in 0..p {
+        if scale[i] == 0.0 {
+            observable[i] = false;
+            continue;
+        }
+        let unseen: f64 = (0..p)
+            .filter(|&k| !seen[k])
+            .map(|k| eigen.eigenvectors[(i, k)].powi(2))
+            .sum();
+        if unseen > 0.5 {
+            observable[i] = false;
+            continue;
+        }
+        let variance: f64 = (0..p)
+            .filter(|&k| seen[k])
+            .map(|k| eigen.eigenvectors[(i, k)].powi(2) / eigen.eigenvalues[k])
+            .sum::<f64>()
+            * scale[i]
+            * scale[i]
+            * sigma2;
+        deviation[i] = Some(variance.max(0.0).sqrt());
+    }
+    (observable, deviation)
+}
+
+/// Runs one geometric LM stage, returning the solution and its summary.
+fn run_stage(
+    name: &str,
+    problem: &GeometricProblem,
+    start: DVector<f64>,
+    max_iterations: u64,
+) -> Result<(DVector<f64>, StageSummary)> {
+    let clock = Instant::now();
+    let residuals = problem.residual_count(&start);
+    if problem.layout.is_empty() || residuals == 0 {
+        return Ok((
+            start,
+            StageSummary {
+                name: name.into(),
+                parameters: problem.layout.len(),
+                residuals,
+                iterations: 0,
+                start_cost: 0.0,
+                end_cost: 0.0,
+                termination: None,
+                cost_history: Vec::new(),
+                seconds: clock.elapsed().as_secs_f64(),
+            },
+        ));
+    }
+    let m = minimise(
+        problem,
+        start,
+        LevenbergMarquardt::default(),
+        max_iterations,
+    )
+    .map_err(|e| Error::Failed(format!("the {name} stage failed: {e}")))?;
+    let summary = StageSummary {
+        name: name.into(),
+        parameters: problem.layout.len(),
+        residuals,
+        iterations: m.iterations,
+        start_cost: m.history.first().copied().unwrap_or(m.cost),
+        end_cost: m.cost,
+        termination: Some(m.termination),
+        cost_history: m.history.clone(),
+        seconds: clock.elapsed().as_secs_f64(),
+    };
+    Ok((m.x, summary))
+}
+
+impl<T: lm::NormalEquations + ?Sized> lm::NormalEquations for &T {
+    fn cost(&self, x: &DVector<f64>) -> std::result::Result<f64, argmin::core::Error> {
+        (**self).cost(x)
+    }
+    fn linearise(
+        &self,
+        x: &DVector<f64>,
+    ) -> std::result::Result<lm::Linearisation, argmin::core::Error> {
+        (**self).linearise(x)
+    }
+}
+
+/// Fits the dataset's control set.
+pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
+    let clock = Instant::now();
+    let project = &dataset.project;
+    let solver = &project.solver;
+    let sampling = SamplingSettings {
+        spacing_px: solver.sample_spacing_px,
+        max_view_angle_deg: solver.max_view_angle_deg,
+    };
+    let mut set = match &dataset.start {
+        Some(s) => s.clone(),
+        None => {
+            // Place points over the annotated surface, from samples with a throw-away kernel.
+            let probe = WeightKernel::new(&[glam::DVec3::ZERO], 2.0, 1.0);
+            let o = Observations::new(dataset, &probe, &sampling);
+            let positions: Vec<glam::DVec3> = o.levels.iter().map(|s| s.position).collect();
+            if positions.is_empty() {
+                return Err(InputError::new(
+                    dataset.dir.join("annotations"),
+                    "strokes",
+                    "expected vein strokes on the object to place control points over",
+                )
+                .into());
+            }
+            place_control_points(&positions, solver.control_points as usize)
+        }
+    };
+    let kinds: std::collections::BTreeSet<TextureKind> =
+        set.control_points.iter().map(|p| p.texture).collect();
+    let kind = match kinds.iter().collect::<Vec<_>>().as_slice() {
+        [one] => **one,
+        _ => {
+            return Err(InputError::new(
+                dataset.dir.join("controls.json"),
+                "control_points[].texture",
+                "expected one texture id for every control point (fits of mixed ids are not supported)",
+            )
+            .into());
+        }
+    };
+    let Some(crest) = crest_level(kind, &project.pattern) else {
+        return Err(InputError::new(
+            dataset.dir.join("controls.json"),
+            "control_points[].texture",
+            "expected a vein texture (sine, marble, wood, stripes): checker has no veins to fit",
+        )
+        .into());
+    };
+    let positions: Vec<glam::DVec3> = set
+        .control_points
+        .iter()
+        .map(|p| glam::DVec3::from_array(p.position))
+        .collect();
+    let kernel = WeightKernel::new(&positions, set.order, set.radius);
+    let observations = Observations::new(dataset, &kernel, &sampling);
+    let fields = &project.fit;
+    let has = |f: FitField| fields.contains(&f);
+    let mut stages = Vec::new();
+
+    // 1. The global start.
+    let start_clock = Instant::now();
+    if matches!(
+        kind,
+        TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes
+    ) && has(FitField::Rotation)
+    {
+        init::initialise(
+            &mut set,
+            &observations,
+            crest,
+            true,
+            has(FitField::Scale),
+            has(FitField::Offset),
+        );
+    }
+    stages.push(StageSummary {
+        name: "start".into(),
+        parameters: 0,
+        residuals: observations.directions.len(),
+        iterations: 0,
+        start_cost: 0.0,
+        end_cost: 0.0,
+        termination: None,
+        cost_history: Vec::new(),
+        seconds: start_clock.elapsed().as_secs_f64(),
+    });
+    let turbulence_on =
+        has(FitField::Turbulence) || set.control_points.iter().any(|p| p.turbulence > 0.0);
+    let make_problem = |layout: Layout, base: &ControlSet, levels: Option<Levels>| {
+        let start = layout.pack(base);
+        GeometricProblem {
+            observations: &observations,
+            layout,
+            base: base.clone(),
+            kind,
+            params: project.pattern,
+            turbulence_on,
+            settings: geometric_settings(project, levels, crest),
+            start,
+        }
+    };
+    let points = set.control_points.len();
+    let mut last_termination = None;
+    let mut converged = true;
+    let mut last_problem_fields: Vec<FitField> = Vec::new();
+
+    // 2. Directions: what the veins' directions see.
+    let direction_fields: Vec<FitField> = [FitField::Rotation, FitField::Turbulence]
+        .into_iter()
+        .filter(|f| has(*f))
+        .collect();
+    if !direction_fields.is_empty() {
+        let problem = make_problem(
+            Layout::new(&direction_fields, points),
+            &set,
+            Some(Levels::Free),
+        );
+        let (x, summary) = run_stage(
+            "directions",
+            &problem,
+            problem.start.clone(),
+            solver.max_iterations,
+        )?;
+        set = problem.set_at(&x);
+        if let Some(t) = summary.termination {
+            converged &= t.converged();
+            last_termination = Some(t);
+        }
+        last_problem_fields = direction_fields;
+        stages.push(summary);
+    }
+
+    // 3. Crests: every geometric field.
+    let geometric: Vec<FitField> = problem::GEOMETRIC_FIELDS
+        .into_iter()
+        .filter(|f| has(*f))
+        .collect();
+    if !geometric.is_empty() {
+        let problem = make_problem(Layout::new(&geometric, points), &set, Some(solver.levels));
+        let (x, summary) = run_stage(
+            match solver.levels {
+                Levels::Crest => "crests",
+                Levels::Free => "levels",
+            },
+            &problem,
+            problem.start.clone(),
+            solver.max_iterations,
+        )?;
+        set = problem.set_at(&x);
+        if let Some(t) = summary.termination {
+            converged &= t.converged();
+            last_termination = Some(t);
+        }
+        last_problem_fields = geometric;
+        stages.push(summary);
+    }
+
+    // Observability and uncertainty of the geometric parameters at the solution.
+    let mut unobservable = Vec::new();
+    let mut uncertainties: Vec<Uncertainty> = vec![Uncertainty::default(); points];
+    if !last_problem_fields.is_empty() {
+        let problem = make_problem(
+            Layout::new(&last_problem_fields, points),
+            &set,
+            Some(solver.levels),
+        );
+        let x = problem.start.clone();
+        let (_, j) = problem.jacobian(&x);
+        let cost = lm::NormalEquations::cost(&problem, &x).unwrap_or(f64::INFINITY);
+        let (observable, deviation) = observability(&j, cost);
+        let layout = &problem.layout;
+        for (jp, u) in uncertainties.iter_mut().enumerate() {
+            let point = &set.control_points[jp];
+            let mut k = 0;
+            for field in &layout.fields {
+                let count = if *field == FitField::Turbulence { 1 } else { 3 };
+                let mut values = [None; 3];
+                for (c, value) in values.iter_mut().enumerate().take(count) {
+                    let i = jp * layout.per_point() + k + c;
+                    if !observable[i] {
+                        unobservable.push(Unobservable {
+                            control_point: jp,
+                            field: *field,
+                            component: c,
+                        });
+                    }
+                    *value = deviation[i].map(|d| match field {
+                        FitField::Rotation => d.to_degrees(),
+                        FitField::Scale => d * point.scale[c],
+                        _ => d,
+                    });
+                }
+                match field {
+                    FitField::Rotation => u.rotation = Some(values),
+                    FitField::Scale => u.scale = Some(values),
+                    FitField::Offset => u.offset = Some(values),
+                    FitField::Turbulence => u.turbulence = Some(values[0]),
+                    _ => {}
+                }
+                k += count;
+            }
+        }
+    }
+
+    // 4. Colours.
+    let mut colour_rms = None;
+    let mut colour_samples = 0;
+    if has(FitField::Colour1) || has(FitField::Colour2) {
+        let clock = Instant::now();
+        let samples = colours::colour_samples(dataset, solver.colour_stride_px)?;
+        let tcf = Tcf::new(&set, project.pattern);
+        let start1: Vec<[f64; 3]> = set
+            .control_points
+            .iter()
+            .map(|p| rgb_srgb_to_linear(p.colour1))
+            .collect();
+        let start2: Vec<[f64; 3]> = set
+            .control_points
+            .iter()
+            .map(|p| rgb_srgb_to_linear(p.colour2))
+            .collect();
+        let fit = colours::solve_colours(
+            &tcf,
+            &samples,
+            &start1,
+            &start2,
+            has(FitField::Colour1),
+            has(FitField::Colour2),
+        );
+        for (j, p) in set.control_points.iter_mut().enumerate() {
+            p.colour1 = rgb_linear_to_srgb(fit.colour1[j]);
+            p.colour2 = rgb_linear_to_srgb(fit.colour2[j]);
+            let to_srgb = |linear: [f64; 3], sigma: Option<f64>| {
+                let mut out = [None; 3];
+                for c in 0..3 {
+                    out[c] = sigma.map(|s| colours::srgb_sigma(linear[c], s));
+                }
+                out
+            };
+            if has(FitField::Colour1) {
+                uncertainties[j].colour1 = Some(to_srgb(fit.colour1[j], fit.colour1_sigma[j]));
+                if fit.colour1_sigma[j].is_none() {
+                    (0..3).for_each(|c| {
+                        unobservable.push(Unobservable {
+                            control_point: j,
+                            field: FitField::Colour1,
+                            component: c,
+                        })
+                    });
+                }
+            }
+            if has(FitField::Colour2) {
+                uncertainties[j].colour2 = Some(to_srgb(fit.colour2[j], fit.colour2_sigma[j]));
+                if fit.colour2_sigma[j].is_none() {
+                    (0..3).for_each(|c| {
+                        unobservable.push(Unobservable {
+                            control_point: j,
+                            field: FitField::Colour2,
+                            component: c,
+                        })
+                    });
+                }
+            }
+        }
+        colour_rms = Some(fit.rms);
+        colour_samples = fit.samples;
+        stages.push(StageSummary {
+            name: "colours".into(),
+            parameters: set.control_points.len()
+                * 3
+                * (usize::from(has(FitField::Colour1)) + usize::from(has(FitField::Colour2))),
+            residuals: 3 * fit.samples,
+            iterations: 4,
+            start_cost: 0.0,
+            end_cost: 0.5 * 3.0 * fit.samples as f64 * fit.rms * fit.rms,
+            termination: None,
+            cost_history: Vec::new(),
+            seconds: clock.elapsed().as_secs_f64(),
+        });
+    }
+    for (p, u) in set.control_points.iter_mut().zip(uncertainties) {
+        p.uncertainty = Some(u);
+    }
+    let summary = FitSummary {
+        version: SUMMARY_VERSION,
+        converged,
+        termination: last_termination,
+        stages,
+        observations: ObservationSummary {
+            strokes: observations.strokes.len(),
+            direction_samples: observations.directions.len(),
+            level_samples: observations.levels.len(),
+            colour_samples,
+            dropped: observations.dropped.clone(),
+        },
+        unobservable,
+        colour_rms,
+        seconds: clock.elapsed().as_secs_f64(),
+    };
+    set.fit = Some(serde_json::json!({
+        "converged": summary.converged,
+        "termination": summary.termination,
+        "iterations": summary.stages.iter().map(|s| s.iterations).sum::<u64>(),
+        "final_cost": summary.stages.iter().rev().find(|s| s.termination.is_some()).map(|s| s.end_cost),
+        "unobservable": summary.unobservable.len(),
+    }));
+    Ok(FitOutcome {
+        controls: set,
+        summary,
+    })
+}

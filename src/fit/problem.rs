@@ -11,8 +11,8 @@
 //! stroke. **Level residuals** (one per stroke vertex): `(φ_k − c_s) / |∇φ_k|_image`, the
 //! distance in pixels of vertex k from the stroke's level set, with `c_s` the stroke's
 //! level profiled out ([`Levels::Free`]) or the crest nearest its mean ([`Levels::Crest`]).
-//! The image gradient in the denominator is taken at the current parameters and held in
-//! the Jacobian.
+//! The Jacobian is exact, the image gradient in the denominator and the profiled level
+//! included (robust weights are held, as usual).
 //!
 //! Every residual block r is robustly weighted: its cost is `½ σ² ρ(|r|²/σ²)` and its rows
 //! enter the normal equations scaled by `√ρ′`.
@@ -329,30 +329,41 @@ impl GeometricProblem<'_> {
                     );
                     let l = self.local(&attributes, sample, w, gw);
                     let Some(phi) = l.phase else { continue };
-                    let g = DVec2::new(
-                        sample.image_gradient_rows[0].dot(l.phase_gradient),
-                        sample.image_gradient_rows[1].dot(l.phase_gradient),
-                    )
-                    .length();
+                    let [ga, gb] = sample.image_gradient_rows;
+                    let image_gradient =
+                        DVec2::new(ga.dot(l.phase_gradient), gb.dot(l.phase_gradient));
+                    let g = image_gradient.length();
                     if !(g > 1e-12 && g.is_finite()) {
                         continue;
                     }
-                    let mut d = Vec::new();
+                    // ∂φ/∂θ and ∂g/∂θ, g = |G ∇φ| the image-gradient magnitude.
+                    let (mut dphi, mut dg) = (Vec::new(), Vec::new());
                     if with_jacobian {
-                        d = vec![0.0; p];
+                        dphi = vec![0.0; p];
+                        dg = vec![0.0; p];
+                        let unit = image_gradient / g;
                         for j in 0..n {
+                            if w[j] == 0.0 && gw[j] == DVec3::ZERO {
+                                continue;
+                            }
                             for k in 0..per_point {
                                 let a = self.layout.local(k);
-                                d[j * per_point + k] =
-                                    w[j] * l.dphase[a] * factors[j * per_point + k];
+                                let f = factors[j * per_point + k];
+                                dphi[j * per_point + k] = w[j] * l.dphase[a] * f;
+                                let d_gradient = l.dphase_gradient[a] * w[j] + gw[j] * l.dphase[a];
+                                dg[j * per_point + k] = unit
+                                    .dot(DVec2::new(ga.dot(d_gradient), gb.dot(d_gradient)))
+                                    * f;
                             }
                         }
                     }
-                    vertices.push((phi, g, d));
+                    vertices.push((phi, g, dphi, dg));
                 }
                 if vertices.len() < 2 {
                     return rows;
                 }
+                // The level: profiled (the mean weighted by u = 1/g², so it minimises the
+                // squared pixel distances) or the crest nearest it.
                 let weights: Vec<f64> = vertices.iter().map(|v| 1.0 / (v.1 * v.1)).collect();
                 let total: f64 = weights.iter().sum();
                 let mean = vertices
@@ -361,32 +372,36 @@ impl GeometricProblem<'_> {
                     .map(|(v, u)| v.0 * u)
                     .sum::<f64>()
                     / total;
-                let (level, mean_derivative) = match levels {
+                let (level, level_derivative) = match levels {
                     Levels::Free => {
-                        let mut md = vec![0.0; if with_jacobian { p } else { 0 }];
+                        // dc = Σ [u dφ + du (φ − c)] / Σu, du = −2 dg / g³.
+                        let mut dc = vec![0.0; if with_jacobian { p } else { 0 }];
                         for (v, u) in vertices.iter().zip(&weights) {
-                            for (m, d) in md.iter_mut().zip(&v.2) {
-                                *m += d * u / total;
+                            for (i, d) in dc.iter_mut().enumerate() {
+                                let du = -2.0 * v.3[i] / (v.1 * v.1 * v.1);
+                                *d += (u * v.2[i] + du * (v.0 - mean)) / total;
                             }
                         }
-                        (mean, Some(md))
+                        (mean, dc)
                     }
-                    Levels::Crest => (s.crest + (mean - s.crest).round(), None),
+                    Levels::Crest => (
+                        s.crest + (mean - s.crest).round(),
+                        vec![0.0; if with_jacobian { p } else { 0 }],
+                    ),
                 };
                 let scale2 = s.level_scale_px * s.level_scale_px;
-                for (phi, g, d) in &vertices {
+                for (phi, g, dphi, dg) in &vertices {
                     let r = (phi - level) / g;
                     let (rho, drho) = s.loss.rho(r * r / scale2);
                     let root = drho.sqrt();
                     rows.cost += 0.5 * scale2 * rho;
                     rows.residuals.push(root * r);
                     if with_jacobian {
-                        match &mean_derivative {
-                            Some(md) => rows
-                                .jacobian
-                                .extend(d.iter().zip(md).map(|(a, b)| root * (a - b) / g)),
-                            None => rows.jacobian.extend(d.iter().map(|a| root * a / g)),
-                        }
+                        // dr = (dφ − dc) / g − (φ − c) dg / g².
+                        rows.jacobian.extend((0..p).map(|i| {
+                            root * ((dphi[i] - level_derivative[i]) / g
+                                - (phi - level) * dg[i] / (g * g))
+                        }));
                     }
                 }
                 rows

@@ -1,0 +1,90 @@
+//! `tcf fit`: a control set fitted to a dataset folder.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use crate::error::{Error, Result};
+use crate::fit::dataset::Dataset;
+use crate::fit::{FitOutcome, fit};
+use crate::io::{create_dir, write_atomically};
+
+/// Arguments of `tcf fit`.
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// The dataset folder (SPEC §5): mesh, cameras.txt + images.txt, images/,
+    /// annotations/, and optionally controls.json (the start) and project.json.
+    #[arg(value_name = "DATASET")]
+    pub dataset: PathBuf,
+    /// Output folder: DIR/controls.json (the fitted set) and DIR/summary.json.
+    #[arg(short, long, value_name = "DIR")]
+    pub output: PathBuf,
+    /// Exit with status 1 when a stage stops without converging (the result is still
+    /// written, marked so).
+    #[arg(long)]
+    pub strict: bool,
+    /// Print nothing but errors.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Writes the fitted set and the summary, each whole or not at all.
+pub fn write_outcome(outcome: &FitOutcome, dir: &std::path::Path) -> Result<()> {
+    create_dir(dir)?;
+    let controls = outcome.controls.to_json();
+    write_atomically(&dir.join("controls.json"), |w| {
+        w.write_all(controls.as_bytes())
+    })?;
+    let summary = serde_json::to_string_pretty(&outcome.summary).unwrap_or_default() + "\n";
+    write_atomically(&dir.join("summary.json"), |w| {
+        w.write_all(summary.as_bytes())
+    })
+}
+
+/// Runs `tcf fit`.
+pub fn run(args: &FitArgs) -> Result<()> {
+    let dataset = Dataset::load(&args.dataset)?;
+    if !args.quiet {
+        eprintln!(
+            "fitting {} photographs of {}",
+            dataset.photos.len(),
+            args.dataset.display()
+        );
+    }
+    let outcome = fit(&dataset)?;
+    write_outcome(&outcome, &args.output)?;
+    let s = &outcome.summary;
+    if !args.quiet {
+        for stage in &s.stages {
+            eprintln!(
+                "  {:<11} {:>4} parameters {:>4} iterations  cost {:.4e} -> {:.4e}  {:.2} s{}",
+                stage.name,
+                stage.parameters,
+                stage.iterations,
+                stage.start_cost,
+                stage.end_cost,
+                stage.seconds,
+                stage
+                    .termination
+                    .map(|t| format!("  ({t:?})"))
+                    .unwrap_or_default()
+            );
+        }
+        eprintln!(
+            "wrote {} ({} unobservable parameters, {})",
+            args.output.join("controls.json").display(),
+            s.unobservable.len(),
+            if s.converged {
+                "converged"
+            } else {
+                "NOT converged"
+            }
+        );
+    }
+    if args.strict && !s.converged {
+        return Err(Error::Failed(
+            "the fit stopped without converging (--strict)".into(),
+        ));
+    }
+    Ok(())
+}
