@@ -278,6 +278,8 @@ pub struct Solver {
     pub colour_stride_px: u32,
     /// Control points to place when the dataset has no controls.json.
     pub control_points: u32,
+    /// Find a global start from the strokes (false: start from controls.json's values).
+    pub global_start: bool,
 }
 
 impl Default for Solver {
@@ -293,6 +295,7 @@ impl Default for Solver {
             prior_weight: 0.0,
             colour_stride_px: 4,
             control_points: 8,
+            global_start: true,
         }
     }
 }

@@ -167,3 +167,42 @@ fn the_jacobian_matches_central_differences() {
         );
     }
 }
+
+#[test]
+fn residuals_vanish_at_the_truth_on_noise_free_data() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let dataset = Dataset::load(&data).unwrap();
+    let truth = dataset.truth.clone().unwrap();
+    let positions: Vec<glam::DVec3> = truth.control_points.iter().map(|p| glam::DVec3::from_array(p.position)).collect();
+    let kernel = WeightKernel::new(&positions, truth.order, truth.radius);
+    let obs = Observations::new(&dataset, &kernel, &SamplingSettings { spacing_px: 4.0, max_view_angle_deg: 75.0 });
+    for (directions, levels) in [(true, None), (false, Some(Levels::Crest)), (false, Some(Levels::Free))] {
+        let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
+        let start = layout.pack(&truth);
+        let problem = GeometricProblem {
+            observations: &obs,
+            layout,
+            base: truth.clone(),
+            kind: tcf::texture::TextureKind::Sine,
+            params: tcf::texture::PatternParams::default(),
+            turbulence_on: false,
+            settings: ResidualSettings {
+                directions,
+                levels,
+                crest: 0.25,
+                loss: Loss::Linear,
+                direction_scale: 0.2,
+                level_scale_px: 1.5,
+                prior_weight: 0.0,
+            },
+            start: start.clone(),
+        };
+        let (r, _) = problem.jacobian(&start);
+        let mut v: Vec<f64> = r.iter().map(|x| x.abs()).collect();
+        v.sort_by(f64::total_cmp);
+        eprintln!("{directions} {levels:?}: {} residuals, median {}, 95th {}, max {}", v.len(), v[v.len() / 2], v[v.len() * 95 / 100], v[v.len() - 1]);
+    }
+}

@@ -7,10 +7,9 @@
 //!   (w the point's weight at each sample). On a flat face every tangent is parallel and
 //!   the normal may tilt about them unseen; a small term along the mean surface normal
 //!   picks the untilted one. The sign closest to the start's is kept.
-//! - **Period and phase.** Each stroke lies on one vein, at `m_s = N · P` along the normal;
-//!   the period is the largest p (below two thirds of the span of the m_s) at which the
-//!   strokes are coherent, `|Σ W_s e^{2πi m_s / p}|`, within 90 % of the best, and its
-//!   argument places the crests. That gives the scale `s_x = p` and the offset along N.
+//! - **Period and phase**, once the rotations are fitted: each stroke lies on one vein; its
+//!   distance along the local normal is the set's own phase times the scale; the period of
+//!   those distances gives the scale `s_x = p`, and their phase the offset along N.
 //!
 //! The rotation is set from N with the roll about N (unseen by a plain sine) kept at the
 //! start's value. A control point with too few observations keeps its start.
@@ -28,24 +27,9 @@ const MIN_STROKES_FOR_PERIOD: usize = 4;
 /// Share of the point's weight a sample needs to count towards its start.
 const MIN_WEIGHT: f64 = 0.05;
 
-/// What the start changed at one control point.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PointStart {
-    /// The vein-plane normal found, if any.
-    pub normal: Option<DVec3>,
-    /// The period found along it, mesh units.
-    pub period: Option<f64>,
-}
-
-/// Sets the rotations (and, when asked, scales and offsets) of `set` from the strokes.
-pub fn initialise(
-    set: &mut ControlSet,
-    observations: &Observations,
-    crest: f64,
-    rotation_too: bool,
-    scale_too: bool,
-    offset_too: bool,
-) -> Vec<PointStart> {
+/// Sets the rotations of `set` from the strokes' vein normals (the roll about each normal
+/// kept); returns the normal found per control point (`None`: too few observations).
+pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> Vec<Option<DVec3>> {
     let n = observations.control_points;
     let mut out = Vec::with_capacity(n);
     for j in 0..n {
@@ -66,13 +50,10 @@ pub fn initialise(
             count += 1;
         }
         let point = &mut set.control_points[j];
-        let start_rotation = rotation(DVec3::from_array(point.rotation.map(f64::to_radians)));
-        let start_normal = start_rotation * DVec3::X;
+        let start_normal =
+            rotation(DVec3::from_array(point.rotation.map(f64::to_radians))) * DVec3::X;
         if count < 3 {
-            out.push(PointStart {
-                normal: None,
-                period: None,
-            });
+            out.push(None);
             continue;
         }
         let mean_normal = normal_sum.normalize_or_zero();
@@ -92,66 +73,88 @@ pub fn initialise(
         if normal.dot(start_normal) < 0.0 {
             normal = -normal;
         }
-        if rotation_too {
-            // R e_x = (cos rz cos ry, sin rz cos ry, −sin ry); the roll rx stays.
-            let ry = (-normal.z).clamp(-1.0, 1.0).asin();
-            let rz = normal.y.atan2(normal.x);
-            point.rotation[1] = ry.to_degrees();
-            point.rotation[2] = rz.to_degrees();
-        }
-        let period = period_along(observations, j, normal);
-        if let Some((p, crest_position)) = period {
-            if scale_too {
-                point.scale[0] = p;
-            }
-            if offset_too {
-                let s = point.scale[0];
-                let t = DVec3::from_array(point.offset);
-                // φ = N·(P − T)/s ≡ crest at N·P = crest_position: N·T = crest_position − crest·s.
-                let along = crest_position - crest * s;
-                point.offset = (t - normal * t.dot(normal) + normal * along).to_array();
-            }
-        }
-        out.push(PointStart {
-            normal: Some(normal),
-            period: period.map(|p| p.0),
-        });
+        // R e_x = (cos rz cos ry, sin rz cos ry, −sin ry); the roll rx stays.
+        point.rotation[1] = (-normal.z).clamp(-1.0, 1.0).asin().to_degrees();
+        point.rotation[2] = normal.y.atan2(normal.x).to_degrees();
+        out.push(Some(normal));
     }
     out
 }
 
-/// The period of the strokes near control point `j` along `normal`, and the position of
-/// one crest along it.
-fn period_along(observations: &Observations, j: usize, normal: DVec3) -> Option<(f64, f64)> {
+/// Sets the scale along each vein normal (and, with `offset_too`, the offset along it) from
+/// the spacing of the strokes, measured in the set's own phase: at each stroke vertex,
+/// `ψ = φ · s_x` (the distance along the local normal, whatever the scale). The period is
+/// the largest p below two thirds of the strokes' span at which they are coherent,
+/// `|Σ W e^{2πi ψ / p}|` within 90 % of the best, and its argument places the crests.
+/// Returns the period found per control point.
+pub fn initialise_periods(
+    set: &mut ControlSet,
+    observations: &Observations,
+    params: crate::texture::PatternParams,
+    crest: f64,
+    offset_too: bool,
+) -> Vec<Option<f64>> {
+    let tcf = crate::tcf::Tcf::new(set, params);
+    let mut scratch = crate::tcf::Scratch::default();
+    // ψ and the weights of every stroke (mean over its vertices).
     let n = observations.control_points;
-    let mut positions = Vec::new();
+    let mut strokes: Vec<(f64, Vec<f64>)> = Vec::new();
     for stroke in &observations.strokes {
         let range = stroke.levels.clone();
         if range.is_empty() {
             continue;
         }
-        let weight: f64 = range
-            .clone()
-            .map(|i| observations.level_weights[i * n + j])
-            .sum::<f64>()
-            / range.len() as f64;
-        if weight < MIN_WEIGHT {
-            continue;
+        let mut psi = 0.0;
+        let mut weights = vec![0.0; n];
+        let mut count = 0;
+        for i in range {
+            let p = observations.levels[i].position;
+            let (attributes, _) = tcf.attributes_with_gradient(p, &mut scratch);
+            let Some(phi) = tcf.evaluate_with_gradient(p, &mut scratch).phase else {
+                continue;
+            };
+            psi += phi * attributes.frame().scale.x;
+            for (w, v) in weights.iter_mut().zip(&observations.level_weights[i * n..(i + 1) * n]) {
+                *w += v;
+            }
+            count += 1;
         }
-        let m = range
-            .map(|i| observations.levels[i].position.dot(normal))
-            .sum::<f64>()
-            / stroke.levels.len() as f64;
-        positions.push((m, weight));
+        if count > 0 {
+            strokes.push((psi / count as f64, weights.iter().map(|w| w / count as f64).collect()));
+        }
     }
+    (0..n)
+        .map(|j| {
+            let positions: Vec<(f64, f64)> = strokes
+                .iter()
+                .filter(|(_, w)| w[j] >= MIN_WEIGHT)
+                .map(|(psi, w)| (*psi, w[j]))
+                .collect();
+            let (p, crest_position) = period(&positions)?;
+            let point = &mut set.control_points[j];
+            point.scale[0] = p;
+            if offset_too {
+                // φ = N·(P − T)/s: moving T by δ along N shifts ψ by −δ; put a crest at
+                // ψ = crest_position, i.e. ψ − δ ≡ crest · p.
+                let normal =
+                    rotation(DVec3::from_array(point.rotation.map(f64::to_radians))) * DVec3::X;
+                let delta = crest_position - crest * p;
+                let t = DVec3::from_array(point.offset) + normal * delta;
+                point.offset = t.to_array();
+            }
+            Some(p)
+        })
+        .collect()
+}
+
+/// The period of weighted positions, and the position of one crest.
+fn period(positions: &[(f64, f64)]) -> Option<(f64, f64)> {
     if positions.len() < MIN_STROKES_FOR_PERIOD {
         return None;
     }
     let (lo, hi) = positions
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (m, _)| {
-            (lo.min(*m), hi.max(*m))
-        });
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (m, _)| (lo.min(*m), hi.max(*m)));
     let span = hi - lo;
     if !(span > 0.0) {
         return None;
@@ -159,7 +162,7 @@ fn period_along(observations: &Observations, j: usize, normal: DVec3) -> Option<
     let total: f64 = positions.iter().map(|p| p.1).sum();
     let coherence = |p: f64| {
         let (mut re, mut im) = (0.0, 0.0);
-        for (m, w) in &positions {
+        for (m, w) in positions {
             let a = std::f64::consts::TAU * (m - lo) / p;
             re += w * a.cos();
             im += w * a.sin();

@@ -327,6 +327,40 @@ impl<T: lm::NormalEquations + ?Sized> lm::NormalEquations for &T {
     }
 }
 
+/// Half-turns each control point may be off by after the global start: `rz + kπ` with
+/// `ry → (−1)^k ry` keeps the vein normal's axis and flips its sign for odd k.
+const TURNS: [i32; 5] = [0, 1, -1, 2, -2];
+
+/// The global start knows each vein normal up to its sign and whole turns, and angles are
+/// interpolated as numbers (the paper's Fig. 7), so a neighbour off by half a turn twists
+/// the veins between them. For each control point in turn (two sweeps), keep the choice
+/// of [`TURNS`] with the lowest cost of the direction and level residuals.
+fn resolve_turns(problem: &GeometricProblem) -> DVector<f64> {
+    let mut x = problem.start.clone();
+    let per_point = problem.layout.per_point();
+    let cost = |x: &DVector<f64>| lm::NormalEquations::cost(problem, x).unwrap_or(f64::INFINITY);
+    let mut best = cost(&x);
+    for _sweep in 0..2 {
+        for j in 0..problem.layout.points {
+            let (ry, rz) = (x[j * per_point + 1], x[j * per_point + 2]);
+            let mut choice = (x[j * per_point + 1], x[j * per_point + 2]);
+            for k in TURNS {
+                let mut candidate = x.clone();
+                candidate[j * per_point + 1] = if k % 2 == 0 { ry } else { -ry };
+                candidate[j * per_point + 2] = rz + f64::from(k) * std::f64::consts::PI;
+                let c = cost(&candidate);
+                if c < best {
+                    best = c;
+                    choice = (candidate[j * per_point + 1], candidate[j * per_point + 2]);
+                }
+            }
+            x[j * per_point + 1] = choice.0;
+            x[j * per_point + 2] = choice.1;
+        }
+    }
+    x
+}
+
 /// Fits the dataset's control set.
 pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
     let clock = Instant::now();
@@ -388,19 +422,12 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
 
     // 1. The global start.
     let start_clock = Instant::now();
-    if matches!(
+    let planar = matches!(
         kind,
         TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes
-    ) && has(FitField::Rotation)
-    {
-        init::initialise(
-            &mut set,
-            &observations,
-            crest,
-            true,
-            has(FitField::Scale),
-            has(FitField::Offset),
-        );
+    );
+    if planar && has(FitField::Rotation) && solver.global_start {
+        init::initialise_normals(&mut set, &observations);
     }
     stages.push(StageSummary {
         name: "start".into(),
@@ -429,6 +456,14 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
         }
     };
     let points = set.control_points.len();
+    if has(FitField::Rotation) && solver.global_start {
+        let problem = make_problem(
+            Layout::new(&[FitField::Rotation], points),
+            &set,
+            Some(Levels::Free),
+        );
+        set = problem.set_at(&resolve_turns(&problem));
+    }
     let mut last_termination = None;
     let mut converged = true;
     let mut last_problem_fields: Vec<FitField> = Vec::new();
@@ -459,7 +494,16 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
         stages.push(summary);
     }
 
-    // 3. Crests: every geometric field.
+    // 3. Crests: every geometric field, from periods read off the strokes.
+    if planar && has(FitField::Scale) && solver.global_start {
+        init::initialise_periods(
+            &mut set,
+            &observations,
+            project.pattern,
+            crest,
+            has(FitField::Offset),
+        );
+    }
     let geometric: Vec<FitField> = problem::GEOMETRIC_FIELDS
         .into_iter()
         .filter(|f| has(*f))

@@ -32,7 +32,9 @@ pub struct Sample {
     pub pixel: DVec2,
     /// Surface point, world frame, mesh units.
     pub position: DVec3,
-    /// Unit geometric normal, facing the camera.
+    /// Unit shading normal (the smooth surface the mesh approximates, interpolated from
+    /// its vertex normals), facing the camera. Strokes drawn a few pixels apart follow
+    /// that surface, not the kinks between facets.
     pub normal: DVec3,
     /// `∂pixel/∂world`: rows are the world gradients of pixel x and y.
     pub pixel_rows: [DVec3; 2],
@@ -148,7 +150,7 @@ fn sample_at(
     let Some((_, view)) = camera.ray(pixel) else {
         return Outcome::Missed;
     };
-    let n = surface.geometric_normal;
+    let n = surface.shading_normal;
     let view_cosine = n.dot(view).abs();
     if view_cosine < min_cosine {
         return Outcome::Grazing;
@@ -181,20 +183,46 @@ fn sample_at(
     })
 }
 
-/// Points every `spacing` along a polyline (at s/2, 3s/2, …) with their segment's unit
-/// direction.
+/// Points every `spacing` along a polyline (at arc lengths s/2, 3s/2, … of its chords),
+/// placed on the uniform Catmull–Rom curve through its vertices, with the curve's unit
+/// tangent there. A chord's own direction is the vein's only at its midpoint; the curve's
+/// tangent follows the vein to third order in the vertex spacing.
 fn along(points: &[DVec2], spacing: f64) -> Vec<(DVec2, DVec2)> {
+    let n = points.len();
+    // Vertex k, with the ends continued linearly.
+    let vertex = |k: isize| -> DVec2 {
+        if k < 0 {
+            points[0] * 2.0 - points[1]
+        } else if k as usize >= n {
+            points[n - 1] * 2.0 - points[n - 2]
+        } else {
+            points[k as usize]
+        }
+    };
     let mut out = Vec::new();
     let mut next = 0.5 * spacing;
     let mut travelled = 0.0;
-    for s in points.windows(2) {
-        let length = s[0].distance(s[1]);
+    for i in 0..n.saturating_sub(1) {
+        let length = points[i].distance(points[i + 1]);
         if length == 0.0 {
             continue;
         }
-        let direction = (s[1] - s[0]) / length;
+        let k = i as isize;
+        let (p0, p1, p2, p3) = (vertex(k - 1), vertex(k), vertex(k + 1), vertex(k + 2));
         while next <= travelled + length {
-            out.push((s[0] + direction * (next - travelled), direction));
+            let t = (next - travelled) / length;
+            let (t2, t3) = (t * t, t * t * t);
+            let position = (p1 * 2.0
+                + (p2 - p0) * t
+                + (p0 * 2.0 - p1 * 5.0 + p2 * 4.0 - p3) * t2
+                + (p1 * 3.0 - p0 - p2 * 3.0 + p3) * t3)
+                * 0.5;
+            let tangent = ((p2 - p0)
+                + (p0 * 2.0 - p1 * 5.0 + p2 * 4.0 - p3) * (2.0 * t)
+                + (p1 * 3.0 - p0 - p2 * 3.0 + p3) * (3.0 * t2))
+                * 0.5;
+            let tangent = tangent.normalize_or(p2 - p1);
+            out.push((position, tangent.normalize_or_zero()));
             next += spacing;
         }
         travelled += length;
@@ -327,20 +355,22 @@ mod tests {
     use super::*;
 
     #[test]
-    fn samples_fall_every_spacing_with_their_segment_direction() {
-        let line = [DVec2::ZERO, DVec2::new(10.0, 0.0), DVec2::new(10.0, 10.0)];
-        let s = along(&line, 4.0);
-        let positions: Vec<DVec2> = s.iter().map(|(p, _)| *p).collect();
-        assert_eq!(
-            positions,
-            vec![
-                DVec2::new(2.0, 0.0),
-                DVec2::new(6.0, 0.0),
-                DVec2::new(10.0, 0.0),
-                DVec2::new(10.0, 4.0),
-                DVec2::new(10.0, 8.0)
-            ]
-        );
-        assert_eq!(s[3].1, DVec2::Y);
+    fn samples_follow_the_curve_through_the_vertices() {
+        // Vertices on a circle of radius 50, 10° apart: samples lie on the circle to well
+        // under a pixel and their tangents are the circle's to a fraction of a degree.
+        let points: Vec<DVec2> = (0..10)
+            .map(|k| DVec2::from_angle(f64::from(k) * 10f64.to_radians()) * 50.0)
+            .collect();
+        let samples = along(&points, 2.0);
+        assert!(samples.len() > 30);
+        for (p, t) in &samples[5..samples.len() - 5] {
+            assert!((p.length() - 50.0).abs() < 0.05, "{p}");
+            let expected = DVec2::new(-p.y, p.x).normalize();
+            assert!(t.dot(expected).abs() > (0.2f64).to_radians().cos(), "{t} at {p}");
+        }
+        // A straight line stays straight.
+        let line = along(&[DVec2::ZERO, DVec2::new(10.0, 0.0), DVec2::new(20.0, 0.0)], 4.0);
+        assert!(line.iter().all(|(p, t)| p.y.abs() < 1e-12 && (t.x - 1.0).abs() < 1e-12));
+        assert_eq!(line.len(), 5);
     }
 }
