@@ -12,7 +12,7 @@ use tcf::tcf::WeightKernel;
 
 const TCF: &str = env!("CARGO_BIN_EXE_tcf");
 
-/// A sphere of radius 1 seen by three 160 × 120 cameras; `controls` and `project` as given.
+/// A sphere of radius 1 seen by three 320 × 240 cameras; `controls` and `project` as given.
 fn sphere_scene(dir: &Path, controls: &str, project: &str) {
     let (nu, nv) = (48u32, 24u32);
     let mut obj = String::new();
@@ -45,7 +45,11 @@ fn sphere_scene(dir: &Path, controls: &str, project: &str) {
         }
     }
     std::fs::write(dir.join("mesh.obj"), obj).unwrap();
-    std::fs::write(dir.join("cameras.txt"), "1 PINHOLE 160 120 150 150 80 60\n").unwrap();
+    std::fs::write(
+        dir.join("cameras.txt"),
+        "1 PINHOLE 320 240 300 300 160 120\n",
+    )
+    .unwrap();
     let mut images = String::new();
     for (i, centre) in [
         glam::DVec3::new(0.0, -4.0, 0.8),
@@ -176,10 +180,25 @@ fn residuals_vanish_at_the_truth_on_noise_free_data() {
     simulate(dir.path(), &data);
     let dataset = Dataset::load(&data).unwrap();
     let truth = dataset.truth.clone().unwrap();
-    let positions: Vec<glam::DVec3> = truth.control_points.iter().map(|p| glam::DVec3::from_array(p.position)).collect();
+    let positions: Vec<glam::DVec3> = truth
+        .control_points
+        .iter()
+        .map(|p| glam::DVec3::from_array(p.position))
+        .collect();
     let kernel = WeightKernel::new(&positions, truth.order, truth.radius);
-    let obs = Observations::new(&dataset, &kernel, &SamplingSettings { spacing_px: 4.0, max_view_angle_deg: 75.0 });
-    for (directions, levels) in [(true, None), (false, Some(Levels::Crest)), (false, Some(Levels::Free))] {
+    let obs = Observations::new(
+        &dataset,
+        &kernel,
+        &SamplingSettings {
+            spacing_px: 4.0,
+            max_view_angle_deg: 75.0,
+        },
+    );
+    for (directions, levels) in [
+        (true, None),
+        (false, Some(Levels::Crest)),
+        (false, Some(Levels::Free)),
+    ] {
         let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
         let start = layout.pack(&truth);
         let problem = GeometricProblem {
@@ -203,6 +222,127 @@ fn residuals_vanish_at_the_truth_on_noise_free_data() {
         let (r, _) = problem.jacobian(&start);
         let mut v: Vec<f64> = r.iter().map(|x| x.abs()).collect();
         v.sort_by(f64::total_cmp);
-        eprintln!("{directions} {levels:?}: {} residuals, median {}, 95th {}, max {}", v.len(), v[v.len() / 2], v[v.len() * 95 / 100], v[v.len() - 1]);
+        eprintln!(
+            "{directions} {levels:?}: {} residuals, median {}, 95th {}, max {}",
+            v.len(),
+            v[v.len() / 2],
+            v[v.len() * 95 / 100],
+            v[v.len() - 1]
+        );
     }
+}
+
+/// The vein-normal axis R e_x of a rotation in degrees.
+fn axis(rotation: [f64; 3]) -> glam::DVec3 {
+    let r = rotation.map(f64::to_radians);
+    glam::DVec3::new(
+        r[2].cos() * r[1].cos(),
+        r[2].sin() * r[1].cos(),
+        -r[1].sin(),
+    )
+}
+
+/// Angles between true and fitted vein-normal axes, degrees, per control point.
+fn axis_errors(truth: &tcf::tcf::ControlSet, fitted: &tcf::tcf::ControlSet) -> Vec<f64> {
+    truth
+        .control_points
+        .iter()
+        .zip(&fitted.control_points)
+        .map(|(t, f)| {
+            axis(t.rotation)
+                .dot(axis(f.rotation))
+                .abs()
+                .min(1.0)
+                .acos()
+                .to_degrees()
+        })
+        .collect()
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Simulates the sphere scene with `controls` and `project`, fits it with `tcf fit`, and
+/// returns the truth, the fitted set and the summary.
+fn round_trip(
+    controls: &str,
+    project: &str,
+) -> (
+    tcf::tcf::ControlSet,
+    tcf::tcf::ControlSet,
+    serde_json::Value,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), controls, project);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let out = dir.path().join("fit");
+    let o = Command::new(TCF)
+        .arg("fit")
+        .arg(&data)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    eprintln!("{}", String::from_utf8_lossy(&o.stderr));
+    let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
+    let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    (truth, fitted, summary)
+}
+
+/// Three sine points with all three angles turned, far from the default start (the roll
+/// rx is unseen by a sine; ry and rz 20° to 130° from 0), neighbours 35° to 60° apart.
+const TURNED: &str = r#"{"order": 2, "control_points": [
+  {"position": [1, 0, 0], "texture": "sine", "rotation": [40, 30, 100], "scale": [0.4, 1, 1], "colour1": [0.9, 0.88, 0.85], "colour2": [0.25, 0.25, 0.3]},
+  {"position": [-0.5, 0.87, 0], "texture": "sine", "rotation": [-70, 60, 130], "scale": [0.35, 1, 1], "colour1": [0.85, 0.85, 0.8], "colour2": [0.2, 0.22, 0.2]},
+  {"position": [-0.5, -0.87, 0.2], "texture": "sine", "rotation": [120, 20, 70], "scale": [0.45, 1, 1], "colour1": [0.8, 0.82, 0.85], "colour2": [0.3, 0.2, 0.2]}]}"#;
+
+#[test]
+fn directions_alone_find_the_vein_normals_from_the_default_start() {
+    // Jitter 0.3 px on vertices 6 px apart: about 2° of direction noise.
+    let (truth, fitted, summary) = round_trip(
+        TURNED,
+        r#"{"fit": ["rotation"], "annotations": {"jitter_px": 0.3, "max_strokes": 40}}"#,
+    );
+    let errors = axis_errors(&truth, &fitted);
+    assert!(median(&errors) <= 1.0, "{errors:?}");
+    assert_eq!(summary["converged"], true);
+    // The roll about a sine's vein normal is unseen: reported, with no uncertainty.
+    let unobservable = summary["unobservable"].as_array().unwrap();
+    for j in 0..3 {
+        assert!(
+            unobservable
+                .iter()
+                .any(|u| u["control_point"] == j && u["field"] == "rotation"),
+            "{unobservable:?}"
+        );
+    }
+    for p in &fitted.control_points {
+        assert!(p.rotation.iter().all(|a| a.is_finite()));
+    }
+}
+
+#[test]
+fn noise_free_data_give_the_truth_to_solver_tolerance() {
+    let (truth, fitted, summary) = round_trip(
+        TURNED,
+        r#"{"fit": ["rotation", "scale"], "annotations": {"jitter_px": 0, "max_strokes": 40}}"#,
+    );
+    let errors = axis_errors(&truth, &fitted);
+    assert!(errors.iter().all(|e| *e < 0.01), "{errors:?}");
+    for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
+        assert!(
+            (f.scale[0] / t.scale[0] - 1.0).abs() < 1e-4,
+            "{} vs {}",
+            f.scale[0],
+            t.scale[0]
+        );
+    }
+    assert_eq!(summary["converged"], true, "{summary}");
 }

@@ -255,14 +255,14 @@ pub fn solve_colours(
             .zip(samples)
             .map(|(row, s)| {
                 let mut sum = 0.0;
-                for c in 0..3 {
+                for (c, observed) in s.observed.iter().enumerate() {
                     let model = known(row, c)
                         + unknowns
                             .iter()
-                            .enumerate()
-                            .map(|(p, &u)| design(row, u) * solution[p][c])
+                            .zip(&solution)
+                            .map(|(&u, x)| design(row, u) * x[c])
                             .sum::<f64>();
-                    sum += (s.observed[c] - model).powi(2);
+                    sum += (observed - model).powi(2);
                 }
                 (sum / 3.0).sqrt()
             })

@@ -24,8 +24,10 @@ use super::observations::Observations;
 
 /// Strokes a control point needs for a period estimate.
 const MIN_STROKES_FOR_PERIOD: usize = 4;
-/// Share of the point's weight a sample needs to count towards its start.
+/// Share of the point's weight a sample needs to count towards its period.
 const MIN_WEIGHT: f64 = 0.05;
+/// Weight a sample needs (and it must be the largest) to count towards a point's normal.
+const NORMAL_MIN_WEIGHT: f64 = 0.5;
 
 /// Sets the rotations of `set` from the strokes' vein normals (the roll about each normal
 /// kept); returns the normal found per control point (`None`: too few observations).
@@ -37,10 +39,14 @@ pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> 
         let mut normal_sum = DVec3::ZERO;
         let mut count = 0;
         for (i, s) in observations.directions.iter().enumerate() {
-            let w = observations.direction_weights[i * n + j];
-            if w < MIN_WEIGHT {
+            // Samples nearest this point, weighted sharply: where several normals blend,
+            // the tangents belong to no single vein plane.
+            let weights = &observations.direction_weights[i * n..(i + 1) * n];
+            let w = weights[j];
+            if w < NORMAL_MIN_WEIGHT || weights.iter().any(|&v| v > w) {
                 continue;
             }
+            let w = w.powi(4);
             let t = s.surface_vector(s.tangent).normalize_or_zero();
             if t == DVec3::ZERO || !t.is_finite() {
                 continue;
@@ -69,6 +75,12 @@ pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> 
             .min_by(|&a, &b| eigen.eigenvalues[a].total_cmp(&eigen.eigenvalues[b]))
             .unwrap_or(0);
         let v = eigen.eigenvectors.column(smallest);
+        if std::env::var_os("TCF_DEBUG").is_some() {
+            eprintln!(
+                "DEBUG point {j}: {count} samples, eigenvalues {:?}",
+                eigen.eigenvalues
+            );
+        }
         let mut normal = DVec3::new(v[0], v[1], v[2]).normalize();
         if normal.dot(start_normal) < 0.0 {
             normal = -normal;
@@ -114,13 +126,19 @@ pub fn initialise_periods(
                 continue;
             };
             psi += phi * attributes.frame().scale.x;
-            for (w, v) in weights.iter_mut().zip(&observations.level_weights[i * n..(i + 1) * n]) {
+            for (w, v) in weights
+                .iter_mut()
+                .zip(&observations.level_weights[i * n..(i + 1) * n])
+            {
                 *w += v;
             }
             count += 1;
         }
         if count > 0 {
-            strokes.push((psi / count as f64, weights.iter().map(|w| w / count as f64).collect()));
+            strokes.push((
+                psi / count as f64,
+                weights.iter().map(|w| w / count as f64).collect(),
+            ));
         }
     }
     (0..n)
@@ -154,9 +172,11 @@ fn period(positions: &[(f64, f64)]) -> Option<(f64, f64)> {
     }
     let (lo, hi) = positions
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (m, _)| (lo.min(*m), hi.max(*m)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (m, _)| {
+            (lo.min(*m), hi.max(*m))
+        });
     let span = hi - lo;
-    if !(span > 0.0) {
+    if span.is_nan() || span <= 0.0 {
         return None;
     }
     let total: f64 = positions.iter().map(|p| p.1).sum();

@@ -329,7 +329,7 @@ impl<T: lm::NormalEquations + ?Sized> lm::NormalEquations for &T {
 
 /// Half-turns each control point may be off by after the global start: `rz + kπ` with
 /// `ry → (−1)^k ry` keeps the vein normal's axis and flips its sign for odd k.
-const TURNS: [i32; 5] = [0, 1, -1, 2, -2];
+const TURNS: [i32; 9] = [0, 1, -1, 2, -2, 3, -3, 4, -4];
 
 /// The global start knows each vein normal up to its sign and whole turns, and angles are
 /// interpolated as numbers (the paper's Fig. 7), so a neighbour off by half a turn twists
@@ -359,6 +359,16 @@ fn resolve_turns(problem: &GeometricProblem) -> DVector<f64> {
         }
     }
     x
+}
+
+/// Every control point's vein normal turned over, `(ry, rz) → (−ry, rz + π)`.
+fn flip_normals(set: &ControlSet) -> ControlSet {
+    let mut flipped = set.clone();
+    for p in &mut flipped.control_points {
+        p.rotation[1] = -p.rotation[1];
+        p.rotation[2] += 180.0;
+    }
+    flipped
 }
 
 /// Fits the dataset's control set.
@@ -428,6 +438,11 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
     );
     if planar && has(FitField::Rotation) && solver.global_start {
         init::initialise_normals(&mut set, &observations);
+        if std::env::var_os("TCF_DEBUG").is_some() {
+            for p in &set.control_points {
+                eprintln!("DEBUG init rotation {:?}", p.rotation);
+            }
+        }
     }
     stages.push(StageSummary {
         name: "start".into(),
@@ -442,15 +457,29 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
     });
     let turbulence_on =
         has(FitField::Turbulence) || set.control_points.iter().any(|p| p.turbulence > 0.0);
-    let make_problem = |layout: Layout, base: &ControlSet, levels: Option<Levels>| {
+    // Coarse to fine in turbulence: the finest octaves change with the slightest turn of a
+    // control point, so a far start sees only noise in them. Fit the plain veins first
+    // (no octaves), then add octaves.
+    let full = project.pattern.octaves;
+    let schedule: Vec<u32> = if turbulence_on && full > 0 {
+        let mut s = vec![0, 1.min(full), 2.min(full), full];
+        s.dedup();
+        s
+    } else {
+        vec![full]
+    };
+    let make_problem = |layout: Layout, base: &ControlSet, levels: Option<Levels>, octaves: u32| {
         let start = layout.pack(base);
         GeometricProblem {
             observations: &observations,
             layout,
             base: base.clone(),
             kind,
-            params: project.pattern,
-            turbulence_on,
+            params: crate::texture::PatternParams {
+                octaves,
+                ..project.pattern
+            },
+            turbulence_on: turbulence_on && octaves > 0,
             settings: geometric_settings(project, levels, crest),
             start,
         }
@@ -461,71 +490,130 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
             Layout::new(&[FitField::Rotation], points),
             &set,
             Some(Levels::Free),
+            schedule[0],
         );
         set = problem.set_at(&resolve_turns(&problem));
+        if std::env::var_os("TCF_DEBUG").is_some() {
+            for p in &set.control_points {
+                eprintln!("DEBUG turned rotation {:?}", p.rotation);
+            }
+        }
     }
     let mut last_termination = None;
     let mut converged = true;
     let mut last_problem_fields: Vec<FitField> = Vec::new();
-
-    // 2. Directions: what the veins' directions see.
-    let direction_fields: Vec<FitField> = [FitField::Rotation, FitField::Turbulence]
-        .into_iter()
-        .filter(|f| has(*f))
-        .collect();
-    if !direction_fields.is_empty() {
-        let problem = make_problem(
-            Layout::new(&direction_fields, points),
-            &set,
-            Some(Levels::Free),
-        );
-        let (x, summary) = run_stage(
-            "directions",
-            &problem,
-            problem.start.clone(),
-            solver.max_iterations,
-        )?;
-        set = problem.set_at(&x);
-        if let Some(t) = summary.termination {
-            converged &= t.converged();
-            last_termination = Some(t);
-        }
-        last_problem_fields = direction_fields;
-        stages.push(summary);
-    }
-
-    // 3. Crests: every geometric field, from periods read off the strokes.
-    if planar && has(FitField::Scale) && solver.global_start {
-        init::initialise_periods(
-            &mut set,
-            &observations,
-            project.pattern,
-            crest,
-            has(FitField::Offset),
-        );
-    }
     let geometric: Vec<FitField> = problem::GEOMETRIC_FIELDS
         .into_iter()
         .filter(|f| has(*f))
         .collect();
-    if !geometric.is_empty() {
-        let problem = make_problem(Layout::new(&geometric, points), &set, Some(solver.levels));
-        let (x, summary) = run_stage(
-            match solver.levels {
+    for (level, &octaves) in schedule.iter().enumerate() {
+        let suffix = if schedule.len() > 1 {
+            format!(" ({octaves} octaves)")
+        } else {
+            String::new()
+        };
+        let usable = |fields: &[FitField]| -> Vec<FitField> {
+            fields
+                .iter()
+                .copied()
+                .filter(|f| *f != FitField::Turbulence || octaves > 0)
+                .collect()
+        };
+        // 2. Directions: what the veins' directions see (first level only).
+        let direction_fields = usable(
+            &[FitField::Rotation, FitField::Turbulence]
+                .into_iter()
+                .filter(|f| has(*f))
+                .collect::<Vec<_>>(),
+        );
+        if level == 0 && !direction_fields.is_empty() {
+            let problem = make_problem(
+                Layout::new(&direction_fields, points),
+                &set,
+                Some(Levels::Free),
+                octaves,
+            );
+            let (x, summary) = run_stage(
+                &format!("directions{suffix}"),
+                &problem,
+                problem.start.clone(),
+                solver.max_iterations,
+            )?;
+            set = problem.set_at(&x);
+            if let Some(t) = summary.termination {
+                converged &= t.converged();
+                last_termination = Some(t);
+            }
+            last_problem_fields = direction_fields;
+            stages.push(summary);
+            if std::env::var_os("TCF_DEBUG").is_some() {
+                for p in &set.control_points {
+                    eprintln!("DEBUG directions rotation {:?}", p.rotation);
+                }
+            }
+            // Periods read off the strokes, once the normals are right. Directions and free
+            // levels cannot tell a vein normal from its opposite, but crests can (the sine
+            // turned over puts its crests half a period away): keep the sign whose crests
+            // fit the strokes better.
+            if planar && solver.global_start && solver.levels == Levels::Crest {
+                let flipped = flip_normals(&set);
+                let candidates: Vec<ControlSet> = [set.clone(), flipped]
+                    .into_iter()
+                    .map(|mut candidate| {
+                        if has(FitField::Scale) {
+                            init::initialise_periods(
+                                &mut candidate,
+                                &observations,
+                                problem.params,
+                                crest,
+                                has(FitField::Offset),
+                            );
+                        }
+                        candidate
+                    })
+                    .collect();
+                let fields = usable(&geometric);
+                let cost = |candidate: &ControlSet| {
+                    let p = make_problem(
+                        Layout::new(&fields, points),
+                        candidate,
+                        Some(Levels::Crest),
+                        octaves,
+                    );
+                    lm::NormalEquations::cost(&p, &p.start).unwrap_or(f64::INFINITY)
+                };
+                let costs: Vec<f64> = candidates.iter().map(cost).collect();
+                let best = usize::from(costs[1] < costs[0]);
+                set = candidates[best].clone();
+            }
+        }
+        // 3. Crests: every geometric field.
+        let fields = usable(&geometric);
+        if !fields.is_empty() {
+            let problem = make_problem(
+                Layout::new(&fields, points),
+                &set,
+                Some(solver.levels),
+                octaves,
+            );
+            let name = match solver.levels {
                 Levels::Crest => "crests",
                 Levels::Free => "levels",
-            },
-            &problem,
-            problem.start.clone(),
-            solver.max_iterations,
-        )?;
-        set = problem.set_at(&x);
-        if let Some(t) = summary.termination {
-            converged &= t.converged();
-            last_termination = Some(t);
+            };
+            let (x, summary) = run_stage(
+                &format!("{name}{suffix}"),
+                &problem,
+                problem.start.clone(),
+                solver.max_iterations,
+            )?;
+            set = problem.set_at(&x);
+            if let Some(t) = summary.termination {
+                converged &= t.converged();
+                last_termination = Some(t);
+            }
+            last_problem_fields = fields;
+            stages.push(summary);
         }
-        last_problem_fields = geometric;
-        stages.push(summary);
     }
 
     // Observability and uncertainty of the geometric parameters at the solution.
@@ -536,6 +624,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
             Layout::new(&last_problem_fields, points),
             &set,
             Some(solver.levels),
+            full,
         );
         let x = problem.start.clone();
         let (_, j) = problem.jacobian(&x);
@@ -604,11 +693,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
             p.colour1 = rgb_linear_to_srgb(fit.colour1[j]);
             p.colour2 = rgb_linear_to_srgb(fit.colour2[j]);
             let to_srgb = |linear: [f64; 3], sigma: Option<f64>| {
-                let mut out = [None; 3];
-                for c in 0..3 {
-                    out[c] = sigma.map(|s| colours::srgb_sigma(linear[c], s));
-                }
-                out
+                linear.map(|v| sigma.map(|s| colours::srgb_sigma(v, s)))
             };
             if has(FitField::Colour1) {
                 uncertainties[j].colour1 = Some(to_srgb(fit.colour1[j], fit.colour1_sigma[j]));

@@ -366,11 +366,20 @@ mod tests {
         for (p, t) in &samples[5..samples.len() - 5] {
             assert!((p.length() - 50.0).abs() < 0.05, "{p}");
             let expected = DVec2::new(-p.y, p.x).normalize();
-            assert!(t.dot(expected).abs() > (0.2f64).to_radians().cos(), "{t} at {p}");
+            assert!(
+                t.dot(expected).abs() > (0.2f64).to_radians().cos(),
+                "{t} at {p}"
+            );
         }
         // A straight line stays straight.
-        let line = along(&[DVec2::ZERO, DVec2::new(10.0, 0.0), DVec2::new(20.0, 0.0)], 4.0);
-        assert!(line.iter().all(|(p, t)| p.y.abs() < 1e-12 && (t.x - 1.0).abs() < 1e-12));
+        let line = along(
+            &[DVec2::ZERO, DVec2::new(10.0, 0.0), DVec2::new(20.0, 0.0)],
+            4.0,
+        );
+        assert!(
+            line.iter()
+                .all(|(p, t)| p.y.abs() < 1e-12 && (t.x - 1.0).abs() < 1e-12)
+        );
         assert_eq!(line.len(), 5);
     }
 }

@@ -98,14 +98,11 @@ impl Layout {
         let mut x = DVector::zeros(self.len());
         for (j, p) in set.control_points.iter().enumerate() {
             for (k, &local) in self.locals.iter().enumerate() {
-                x[j * self.per_point() + k] = match local {
-                    l if l >= index::SCALE && l < index::SCALE + 3 => {
-                        p.scale[l - index::SCALE].ln()
-                    }
-                    l if l >= index::ROTATION && l < index::ROTATION + 3 => {
-                        p.rotation[l - index::ROTATION].to_radians()
-                    }
-                    l if l < index::OFFSET + 3 => p.offset[l - index::OFFSET],
+                let c = local % 3;
+                x[j * self.per_point() + k] = match field_of(local) {
+                    FitField::Scale => p.scale[c].ln(),
+                    FitField::Rotation => p.rotation[c].to_radians(),
+                    FitField::Offset => p.offset[c],
                     _ => p.turbulence,
                 };
             }
@@ -117,19 +114,25 @@ impl Layout {
     pub fn unpack(&self, x: &DVector<f64>, set: &mut ControlSet) {
         for (j, p) in set.control_points.iter_mut().enumerate() {
             for (k, &local) in self.locals.iter().enumerate() {
-                let v = x[j * self.per_point() + k];
-                match local {
-                    l if l >= index::SCALE && l < index::SCALE + 3 => {
-                        p.scale[l - index::SCALE] = v.exp();
-                    }
-                    l if l >= index::ROTATION && l < index::ROTATION + 3 => {
-                        p.rotation[l - index::ROTATION] = v.to_degrees();
-                    }
-                    l if l < index::OFFSET + 3 => p.offset[l - index::OFFSET] = v,
+                let (v, c) = (x[j * self.per_point() + k], local % 3);
+                match field_of(local) {
+                    FitField::Scale => p.scale[c] = v.exp(),
+                    FitField::Rotation => p.rotation[c] = v.to_degrees(),
+                    FitField::Offset => p.offset[c] = v,
                     _ => p.turbulence = v.max(0.0),
                 }
             }
         }
+    }
+}
+
+/// The field a local attribute index belongs to (its component is `local % 3`).
+fn field_of(local: usize) -> FitField {
+    match local {
+        l if l < index::ROTATION => FitField::Offset,
+        l if l < index::SCALE => FitField::Rotation,
+        l if l < index::TURBULENCE => FitField::Scale,
+        _ => FitField::Turbulence,
     }
 }
 
@@ -155,7 +158,7 @@ fn point_attributes(set: &ControlSet, layout: &Layout) -> (Vec<[f64; LOCAL]>, Ve
         for k in 0..layout.per_point() {
             let local = layout.local(k);
             // d s / d ln s = s; every other parameter is its attribute.
-            factors.push(if (index::SCALE..index::SCALE + 3).contains(&local) {
+            factors.push(if field_of(local) == FitField::Scale {
                 a[local]
             } else {
                 1.0

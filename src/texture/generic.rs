@@ -160,7 +160,7 @@ mod tests {
         let params = PatternParams::default();
         let points = [
             DVec3::new(0.3, -1.7, 2.2),
-            DVec3::new(3.14, 42.0, 7.0),
+            DVec3::new(3.5, 42.0, 7.0),
             DVec3::new(-0.45, 0.8, -2.6),
         ];
         for kind in [
@@ -197,6 +197,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::approx_constant)]
     fn noise_matches_the_reference_value() {
         let n = noise([3.14, 42.0, 7.0]);
         assert!((n - 0.136_919_958_784_000_12).abs() < 1e-15);
