@@ -164,7 +164,6 @@ fn the_jacobian_matches_central_differences() {
                 worst = worst.max((fd - j[(i, k)]).abs() / col);
             }
         }
-        eprintln!("{levels:?}: worst relative Jacobian error {worst}");
         assert!(
             worst < if levels.is_none() { 1e-5 } else { 0.05 },
             "{levels:?}: {worst}"
@@ -222,13 +221,14 @@ fn residuals_vanish_at_the_truth_on_noise_free_data() {
         let (r, _) = problem.jacobian(&start);
         let mut v: Vec<f64> = r.iter().map(|x| x.abs()).collect();
         v.sort_by(f64::total_cmp);
-        eprintln!(
-            "{directions} {levels:?}: {} residuals, median {}, 95th {}, max {}",
-            v.len(),
-            v[v.len() / 2],
-            v[v.len() * 95 / 100],
-            v[v.len() - 1]
-        );
+        let (median, p95) = (v[v.len() / 2], v[v.len() * 95 / 100]);
+        if directions {
+            // Strokes a few pixels apart follow the smooth surface, not each facet: a
+            // doubled-angle distance of 0.02 is 0.6°.
+            assert!(median < 0.02 && p95 < 0.15, "{median} {p95}");
+        } else {
+            assert!(v[v.len() - 1] < 1e-9, "{levels:?}: {}", v[v.len() - 1]);
+        }
     }
 }
 
@@ -345,4 +345,262 @@ fn noise_free_data_give_the_truth_to_solver_tolerance() {
         );
     }
     assert_eq!(summary["converged"], true, "{summary}");
+}
+
+/// CIE L*a*b* (D65) of an sRGB colour.
+fn lab(srgb: [f64; 3]) -> [f64; 3] {
+    let [r, g, b] = srgb.map(tcf::colour::srgb_to_linear);
+    let x = (0.4124 * r + 0.3576 * g + 0.1805 * b) / 0.95047;
+    let y = 0.2126 * r + 0.7152 * g + 0.0722 * b;
+    let z = (0.0193 * r + 0.1192 * g + 0.9505 * b) / 1.08883;
+    let f = |t: f64| {
+        if t > 0.008856 {
+            t.cbrt()
+        } else {
+            7.787 * t + 16.0 / 116.0
+        }
+    };
+    [
+        116.0 * f(y) - 16.0,
+        500.0 * (f(x) - f(y)),
+        200.0 * (f(y) - f(z)),
+    ]
+}
+
+fn delta_e(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let (a, b) = (lab(a), lab(b));
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn scales_and_colours_come_back_with_the_veins() {
+    let (truth, fitted, summary) = round_trip(
+        TURNED,
+        r#"{"photos": {"noise_sigma": 0.01}, "annotations": {"jitter_px": 0.3, "max_strokes": 40}}"#,
+    );
+    assert_eq!(summary["converged"], true);
+    assert!(median(&axis_errors(&truth, &fitted)) <= 1.0);
+    for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
+        let scale = (f.scale[0] / t.scale[0] - 1.0).abs();
+        assert!(scale <= 0.02, "scale {} against {}", f.scale[0], t.scale[0]);
+        let (e1, e2) = (delta_e(t.colour1, f.colour1), delta_e(t.colour2, f.colour2));
+        assert!(
+            e1 <= 2.0 && e2 <= 2.0,
+            "ΔE {e1}, {e2}: {:?} {:?}",
+            f.colour1,
+            f.colour2
+        );
+        let u = f.uncertainty.as_ref().unwrap();
+        assert!(
+            u.colour1
+                .unwrap()
+                .iter()
+                .all(|s| s.is_some_and(|s| s > 0.0 && s < 0.1))
+        );
+    }
+}
+
+#[test]
+fn a_robust_loss_withstands_wrong_strokes_and_least_squares_does_not() {
+    let annotations =
+        r#""annotations": {"jitter_px": 0.3, "max_strokes": 40, "outlier_fraction": 0.1}"#;
+    let (truth, robust, _) = round_trip(
+        TURNED,
+        &format!(r#"{{"fit": ["rotation", "scale"], {annotations}}}"#),
+    );
+    let (_, plain, _) = round_trip(
+        TURNED,
+        &format!(
+            r#"{{"fit": ["rotation", "scale"], {annotations}, "solver": {{"loss": "linear"}}}}"#
+        ),
+    );
+    let (robust_axis, plain_axis) = (
+        median(&axis_errors(&truth, &robust)),
+        median(&axis_errors(&truth, &plain)),
+    );
+    let scale_error = |set: &tcf::tcf::ControlSet| {
+        let e: Vec<f64> = truth
+            .control_points
+            .iter()
+            .zip(&set.control_points)
+            .map(|(t, f)| (f.scale[0] / t.scale[0] - 1.0).abs())
+            .collect();
+        median(&e)
+    };
+    assert!(robust_axis <= 1.0, "{robust_axis}");
+    assert!(scale_error(&robust) <= 0.02);
+    assert!(
+        plain_axis > 2.0 * robust_axis,
+        "{plain_axis}° against {robust_axis}°"
+    );
+}
+
+#[test]
+fn a_winding_of_720_degrees_is_recovered_not_folded_back() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("mesh.obj"),
+        "v -3.5 -1.2 0\nv 3.5 -1.2 0\nv 3.5 1.2 0\nv -3.5 1.2 0\nf 1 2 3 4\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("cameras.txt"),
+        "1 PINHOLE 400 160 250 250 200 80\n",
+    )
+    .unwrap();
+    // Straight down from z = 5: R = rotation by 180° about x.
+    std::fs::write(
+        dir.path().join("images.txt"),
+        "1 0 1 0 0 0 0 5 1 top.png\n\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("controls.json"),
+        r#"{"order": 2, "control_points": [
+          {"position": [-3, 0, 0], "texture": "sine", "scale": [0.5, 1, 1], "rotation": [0, 0, 0]},
+          {"position": [3, 0, 0], "texture": "sine", "scale": [0.5, 1, 1], "rotation": [0, 0, 720]}]}"#,
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("project.json"),
+        r#"{"fit": ["rotation"], "annotations": {"jitter_px": 0.2, "max_strokes": 60}}"#,
+    )
+    .unwrap();
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let out = dir.path().join("fit");
+    let o = Command::new(TCF)
+        .arg("fit")
+        .arg(&data)
+        .arg("-o")
+        .arg(&out)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
+    let [a, b] = [0, 1].map(|j| fitted.control_points[j].rotation[2]);
+    // The veins turn twice between the points: rz differs by 720°.
+    assert!(((b - a).abs() - 720.0).abs() < 3.0, "rz {a}° and {b}°");
+}
+
+#[test]
+fn a_control_point_nothing_sees_is_reported_and_left_alone() {
+    // A fourth point 200 radii away: its weight is below 1e-9 everywhere on the sphere.
+    let end = TURNED.rfind("]}").unwrap();
+    let far = format!(
+        r#"{}, {{"position": [0, 0, 200], "texture": "sine", "rotation": [10, 20, 30], "scale": [0.5, 1, 1]}}]}}"#,
+        &TURNED[..end]
+    );
+    let (truth, fitted, summary) = round_trip(
+        &far,
+        r#"{"fit": ["rotation", "scale", "colour1", "colour2"], "annotations": {"jitter_px": 0.3, "max_strokes": 40}}"#,
+    );
+    let start_point = &truth.control_points[3];
+    let p = &fitted.control_points[3];
+    // Rotation and scale of the unseen point stay at the start the simulation wrote
+    // (defaults: the fields are fitted), its colours too; all reported, all `null`.
+    assert_eq!(p.rotation, [0.0; 3]);
+    assert_eq!(p.scale, [1.0; 3]);
+    assert_eq!(p.position, start_point.position);
+    let unobservable = summary["unobservable"].as_array().unwrap();
+    for field in ["rotation", "scale", "colour1", "colour2"] {
+        assert!(
+            unobservable
+                .iter()
+                .any(|u| u["control_point"] == 3 && u["field"] == field),
+            "{field}: {unobservable:?}"
+        );
+    }
+    let u = p.uncertainty.as_ref().unwrap();
+    assert_eq!(u.rotation, Some([None; 3]));
+    assert_eq!(u.colour1, Some([None; 3]));
+    // The seen points are fitted as without it.
+    assert!(median(&axis_errors(&truth, &fitted)[..3]) <= 1.0);
+    let text = serde_json::to_string(&summary).unwrap();
+    assert!(!text.contains("NaN") && !text.contains("inf"));
+}
+
+#[test]
+fn fit_writes_its_result_even_when_stopped_by_the_iteration_cap() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        TURNED,
+        r#"{"fit": ["rotation"], "solver": {"max_iterations": 1}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let run = |extra: &[&str], out: &str| {
+        Command::new(TCF)
+            .arg("fit")
+            .arg(&data)
+            .arg("-o")
+            .arg(dir.path().join(out))
+            .arg("--quiet")
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[], "capped");
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("capped/summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(summary["converged"], false);
+    assert_eq!(summary["termination"], "iteration_cap");
+    let controls = tcf::tcf::ControlSet::read(&dir.path().join("capped/controls.json")).unwrap();
+    assert_eq!(controls.fit.as_ref().unwrap()["converged"], false);
+    // --strict: the same files, and exit status 1.
+    let o = run(&["--strict"], "strict");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(dir.path().join("strict/controls.json").is_file());
+}
+
+#[test]
+fn fit_rejects_what_it_cannot_fit_with_status_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let checker = TURNED.replace("\"sine\"", "\"checker\"");
+    sphere_scene(dir.path(), &checker, "{}");
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let o = Command::new(TCF)
+        .arg("fit")
+        .arg(&data)
+        .arg("-o")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let message = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        message.contains("controls.json") && message.contains("checker"),
+        "{message}"
+    );
+    assert!(!dir.path().join("out/controls.json").exists());
+    // An annotation file whose size disagrees with its camera names both.
+    let labelme = data.join("annotations/view0.json");
+    let text = std::fs::read_to_string(&labelme)
+        .unwrap()
+        .replace("\"imageWidth\": 320", "\"imageWidth\": 321");
+    std::fs::write(&labelme, text).unwrap();
+    let o = Command::new(TCF)
+        .arg("fit")
+        .arg(&data)
+        .arg("-o")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let message = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        message.contains("view0.json") && message.contains("320 × 240"),
+        "{message}"
+    );
 }

@@ -26,6 +26,10 @@ use crate::tcf::{Scratch, Tcf};
 
 use super::dataset::Dataset;
 
+/// Share of the largest support (Σ of a colour's design entries) below which a colour is
+/// taken as unseen.
+const UNSEEN_SUPPORT: f64 = 1e-6;
+
 /// One pixel on the object.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ColourSample {
@@ -307,9 +311,14 @@ pub fn solve_colours(
         .iter()
         .map(|&u| rows.iter().map(|row| design(row, u).abs()).sum())
         .collect();
+    let most = support.iter().copied().fold(0.0, f64::max);
     for (p, &(palette, j)) in unknowns.iter().enumerate() {
+        // A colour the pixels barely weigh on stays at its start, with no uncertainty.
+        if support[p].is_nan() || support[p] <= UNSEEN_SUPPORT * most {
+            continue;
+        }
         let value = solution[p].map(|c| c.clamp(0.0, 1.0));
-        let sigma = (support[p] > 1e-6).then(|| covariance_diagonal[p].max(0.0).sqrt());
+        let sigma = Some(covariance_diagonal[p].max(0.0).sqrt());
         if palette == 1 {
             fit.colour1[j] = value;
             fit.colour1_sigma[j] = sigma;

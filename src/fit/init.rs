@@ -5,8 +5,8 @@
 //!   the vein planes; the plane normal at a control point is the direction most nearly
 //!   perpendicular to them: the eigenvector of the smallest eigenvalue of `Σ w t tᵀ`
 //!   (w the point's weight at each sample). On a flat face every tangent is parallel and
-//!   the normal may tilt about them unseen; a small term along the mean surface normal
-//!   picks the untilted one. The sign closest to the start's is kept.
+//!   the normal may tilt about them unseen; a term along the mean surface normal picks the
+//!   plane across the surface. The sign closest to the start's is kept.
 //! - **Period and phase**, once the rotations are fitted: each stroke lies on one vein; its
 //!   distance along the local normal is the set's own phase times the scale; the period of
 //!   those distances gives the scale `s_x = p`, and their phase the offset along N.
@@ -26,6 +26,10 @@ use super::observations::Observations;
 const MIN_STROKES_FOR_PERIOD: usize = 4;
 /// Share of the point's weight a sample needs to count towards its period.
 const MIN_WEIGHT: f64 = 0.05;
+/// Share of the tangents' scatter added along the mean surface normal: where the tangents
+/// leave the tilt of the vein plane about them unseen (a flat face), it picks the plane
+/// across the surface; where they see it, they outweigh it.
+const NORMAL_TILT_PENALTY: f64 = 0.05;
 /// Weight a sample needs (and it must be the largest) to count towards a point's normal.
 const NORMAL_MIN_WEIGHT: f64 = 0.5;
 
@@ -68,19 +72,13 @@ pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> 
             mean_normal * mean_normal.x,
             mean_normal * mean_normal.y,
             mean_normal * mean_normal.z,
-        ) * (1e-3 * trace);
+        ) * (NORMAL_TILT_PENALTY * trace);
         let m = Matrix3::from_fn(|r, c| scatter.col(c)[r]);
         let eigen = m.symmetric_eigen();
         let smallest = (0..3)
             .min_by(|&a, &b| eigen.eigenvalues[a].total_cmp(&eigen.eigenvalues[b]))
             .unwrap_or(0);
         let v = eigen.eigenvectors.column(smallest);
-        if std::env::var_os("TCF_DEBUG").is_some() {
-            eprintln!(
-                "DEBUG point {j}: {count} samples, eigenvalues {:?}",
-                eigen.eigenvalues
-            );
-        }
         let mut normal = DVec3::new(v[0], v[1], v[2]).normalize();
         if normal.dot(start_normal) < 0.0 {
             normal = -normal;

@@ -8,7 +8,8 @@
 //! taken when the actual cost reduction is a positive share ρ of the predicted one; λ then
 //! shrinks by `max(⅓, 1 − (2ρ − 1)³)` (Nielsen 1999), otherwise it grows by ν, ν doubling
 //! on each refusal. Directions the residuals cannot see have zero gradient, so they never
-//! move: the gauge holds without priors.
+//! move, and parameters they barely see (a diagonal of H below [`HOLD_BELOW`] of the
+//! largest) are held: the gauge holds without priors.
 //!
 //! It stops when the relative cost reduction, the gradient or the step falls below its
 //! tolerance, when no damping gives a reduction, or at argmin's iteration cap; the
@@ -115,6 +116,9 @@ impl LevenbergMarquardt {
 /// Smallest scaling entry, relative to the largest diagonal of H: keeps `H + λD` positive
 /// definite where a parameter has no observation.
 const SCALING_FLOOR: f64 = 1e-12;
+/// A parameter whose diagonal of H is below this share of the largest is held: the data
+/// say nothing about it that rounding would not swamp.
+pub const HOLD_BELOW: f64 = 1e-10;
 /// Refused steps in one iteration before giving up.
 const MAX_REFUSALS: usize = 40;
 
@@ -152,9 +156,20 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
         let x = state
             .take_param()
             .ok_or_else(|| Error::msg("no parameters in the state"))?;
-        let lin = problem.problem("linearise", |p| p.linearise(&x))?;
+        let mut lin = problem.problem("linearise", |p| p.linearise(&x))?;
         let n = x.len();
         let max_diagonal = (0..n).map(|i| lin.hessian[(i, i)]).fold(0.0, f64::max);
+        // Parameters the residuals barely see would take steps of their rounding noise
+        // divided by nearly nothing: hold them.
+        for i in 0..n {
+            if lin.hessian[(i, i)] <= HOLD_BELOW * max_diagonal {
+                for k in 0..n {
+                    lin.hessian[(i, k)] = 0.0;
+                    lin.hessian[(k, i)] = 0.0;
+                }
+                lin.gradient[i] = 0.0;
+            }
+        }
         let floor = SCALING_FLOOR * max_diagonal.max(f64::MIN_POSITIVE);
         let scaling: Vec<f64> = (0..n).map(|i| lin.hessian[(i, i)].max(floor)).collect();
         let scaled_gradient = (0..n)

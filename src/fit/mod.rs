@@ -335,13 +335,13 @@ const TURNS: [i32; 9] = [0, 1, -1, 2, -2, 3, -3, 4, -4];
 /// interpolated as numbers (the paper's Fig. 7), so a neighbour off by half a turn twists
 /// the veins between them. For each control point in turn (two sweeps), keep the choice
 /// of [`TURNS`] with the lowest cost of the direction and level residuals.
-fn resolve_turns(problem: &GeometricProblem) -> DVector<f64> {
+fn resolve_turns(problem: &GeometricProblem, seen: &[bool]) -> DVector<f64> {
     let mut x = problem.start.clone();
     let per_point = problem.layout.per_point();
     let cost = |x: &DVector<f64>| lm::NormalEquations::cost(problem, x).unwrap_or(f64::INFINITY);
     let mut best = cost(&x);
     for _sweep in 0..2 {
-        for j in 0..problem.layout.points {
+        for j in (0..problem.layout.points).filter(|&j| seen[j]) {
             let (ry, rz) = (x[j * per_point + 1], x[j * per_point + 2]);
             let mut choice = (x[j * per_point + 1], x[j * per_point + 2]);
             for k in TURNS {
@@ -349,7 +349,8 @@ fn resolve_turns(problem: &GeometricProblem) -> DVector<f64> {
                 candidate[j * per_point + 1] = if k % 2 == 0 { ry } else { -ry };
                 candidate[j * per_point + 2] = rz + f64::from(k) * std::f64::consts::PI;
                 let c = cost(&candidate);
-                if c < best {
+                // A real improvement, not rounding (an unseen point must stay put).
+                if c < best - 1e-9 * best.abs() {
                     best = c;
                     choice = (candidate[j * per_point + 1], candidate[j * per_point + 2]);
                 }
@@ -361,10 +362,15 @@ fn resolve_turns(problem: &GeometricProblem) -> DVector<f64> {
     x
 }
 
-/// Every control point's vein normal turned over, `(ry, rz) → (−ry, rz + π)`.
-fn flip_normals(set: &ControlSet) -> ControlSet {
+/// Every seen control point's vein normal turned over, `(ry, rz) → (−ry, rz + π)`.
+fn flip_normals(set: &ControlSet, seen: &[bool]) -> ControlSet {
     let mut flipped = set.clone();
-    for p in &mut flipped.control_points {
+    for (p, _) in flipped
+        .control_points
+        .iter_mut()
+        .zip(seen)
+        .filter(|(_, seen)| **seen)
+    {
         p.rotation[1] = -p.rotation[1];
         p.rotation[2] += 180.0;
     }
@@ -436,13 +442,13 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
         kind,
         TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes
     );
+    // Which points the strokes see (the others keep their start through every search).
+    let mut seen = vec![true; set.control_points.len()];
     if planar && has(FitField::Rotation) && solver.global_start {
-        init::initialise_normals(&mut set, &observations);
-        if std::env::var_os("TCF_DEBUG").is_some() {
-            for p in &set.control_points {
-                eprintln!("DEBUG init rotation {:?}", p.rotation);
-            }
-        }
+        seen = init::initialise_normals(&mut set, &observations)
+            .iter()
+            .map(Option::is_some)
+            .collect();
     }
     stages.push(StageSummary {
         name: "start".into(),
@@ -492,12 +498,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
             Some(Levels::Free),
             schedule[0],
         );
-        set = problem.set_at(&resolve_turns(&problem));
-        if std::env::var_os("TCF_DEBUG").is_some() {
-            for p in &set.control_points {
-                eprintln!("DEBUG turned rotation {:?}", p.rotation);
-            }
-        }
+        set = problem.set_at(&resolve_turns(&problem, &seen));
     }
     let mut last_termination = None;
     let mut converged = true;
@@ -546,17 +547,12 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
             }
             last_problem_fields = direction_fields;
             stages.push(summary);
-            if std::env::var_os("TCF_DEBUG").is_some() {
-                for p in &set.control_points {
-                    eprintln!("DEBUG directions rotation {:?}", p.rotation);
-                }
-            }
             // Periods read off the strokes, once the normals are right. Directions and free
             // levels cannot tell a vein normal from its opposite, but crests can (the sine
             // turned over puts its crests half a period away): keep the sign whose crests
             // fit the strokes better.
             if planar && solver.global_start && solver.levels == Levels::Crest {
-                let flipped = flip_normals(&set);
+                let flipped = flip_normals(&set, &seen);
                 let candidates: Vec<ControlSet> = [set.clone(), flipped]
                     .into_iter()
                     .map(|mut candidate| {
