@@ -456,7 +456,7 @@ fn a_winding_of_720_degrees_is_recovered_not_folded_back() {
     .unwrap();
     std::fs::write(
         dir.path().join("controls.json"),
-        r#"{"order": 2, "control_points": [
+        r#"{"order": 2, "radius": 3, "control_points": [
           {"position": [-3, 0, 0], "texture": "sine", "scale": [0.5, 1, 1], "rotation": [0, 0, 0]},
           {"position": [3, 0, 0], "texture": "sine", "scale": [0.5, 1, 1], "rotation": [0, 0, 720]}]}"#,
     )

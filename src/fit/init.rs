@@ -1,12 +1,15 @@
 //! A global start that needs no guess, for the vein textures whose veins are planes
 //! (`sine`, `marble`, `stripes`: the level sets of x′, up to turbulence).
 //!
-//! - **Vein normal.** The stroke directions, carried back onto the surface, are tangent to
-//!   the vein planes; the plane normal at a control point is the direction most nearly
-//!   perpendicular to them: the eigenvector of the smallest eigenvalue of `Σ w t tᵀ`
-//!   (w the point's weight at each sample). On a flat face every tangent is parallel and
-//!   the normal may tilt about them unseen; a term along the mean surface normal picks the
-//!   plane across the surface. The sign closest to the start's is kept.
+//! - **Vein normal.** Each stroke, carried back onto the surface, lies in one vein plane,
+//!   so the plane normal at a control point is the direction its strokes vary least
+//!   along: the eigenvector of the smallest eigenvalue of a scatter matrix, from the
+//!   samples and strokes nearest the point: the scatter of the local stroke tangents
+//!   (`Σ w t tᵀ`), or that plus the strokes' vertex covariances, which average
+//!   turbulence's wiggles out. Every tangent is also perpendicular to the surface normal,
+//!   so on a flat face the scatter cannot tell the vein plane from the surface; each
+//!   scatter gives a second candidate tilted away from the surface. The fit's half-turn
+//!   search picks among the candidates by cost. The sign closest to the start's is kept.
 //! - **Period and phase**, once the rotations are fitted: each stroke lies on one vein; its
 //!   distance along the local normal is the set's own phase times the scale; the period of
 //!   those distances gives the scale `s_x = p`, and their phase the offset along N.
@@ -26,69 +29,133 @@ use super::observations::Observations;
 const MIN_STROKES_FOR_PERIOD: usize = 4;
 /// Share of the point's weight a sample needs to count towards its period.
 const MIN_WEIGHT: f64 = 0.05;
-/// Share of the tangents' scatter added along the mean surface normal: where the tangents
-/// leave the tilt of the vein plane about them unseen (a flat face), it picks the plane
-/// across the surface; where they see it, they outweigh it.
+/// Share of the tangents' scatter added along the mean surface normal for the candidates
+/// tilted away from the surface.
 const NORMAL_TILT_PENALTY: f64 = 0.05;
-/// Weight a sample needs (and it must be the largest) to count towards a point's normal.
+/// Weight a stroke needs at its middle (and it must be the largest) to count towards a
+/// point's normal.
 const NORMAL_MIN_WEIGHT: f64 = 0.5;
 
-/// Sets the rotations of `set` from the strokes' vein normals (the roll about each normal
-/// kept); returns the normal found per control point (`None`: too few observations).
-pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> Vec<Option<DVec3>> {
+/// The direction a scatter of in-plane vectors varies least along: the vein normal. With
+/// `tilted_away`, a term along the mean surface normal `surface` is added first: every
+/// tangent is also perpendicular to the surface normal, so on a flat face the scatter
+/// alone cannot tell the vein plane from the surface, and this picks the plane across it.
+fn least_direction(scatter: DMat3, surface: DVec3, tilted_away: bool) -> DVec3 {
+    let mut scatter = scatter;
+    if tilted_away {
+        let t = trace(&scatter);
+        scatter += outer(surface, NORMAL_TILT_PENALTY * t);
+    }
+    let e = Matrix3::from_fn(|r, c| scatter.col(c)[r]).symmetric_eigen();
+    let smallest = (0..3)
+        .min_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]))
+        .unwrap_or(0);
+    let v = e.eigenvectors.column(smallest);
+    DVec3::new(v[0], v[1], v[2]).normalize()
+}
+
+/// The scatter matrix `Σ w v vᵀ`.
+fn outer(v: DVec3, w: f64) -> DMat3 {
+    DMat3::from_cols(v * (v.x * w), v * (v.y * w), v * (v.z * w))
+}
+
+fn trace(m: &DMat3) -> f64 {
+    m.x_axis.x + m.y_axis.y + m.z_axis.z
+}
+
+/// Candidate vein normals of every control point, signed like the start's: from the local
+/// stroke tangents, and from the whole strokes with the tangents (empty where too few
+/// strokes are near). The rotation of each point is set from its first candidate, the
+/// roll about the normal kept.
+pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> Vec<Vec<DVec3>> {
     let n = observations.control_points;
+    let nearest = |weights: &[f64], j: usize| {
+        let w = weights[j];
+        (w >= NORMAL_MIN_WEIGHT && !weights.iter().any(|&v| v > w)).then(|| w.powi(4))
+    };
     let mut out = Vec::with_capacity(n);
     for j in 0..n {
-        let mut scatter = DMat3::ZERO;
-        let mut normal_sum = DVec3::ZERO;
-        let mut count = 0;
+        let (mut tangents, mut strokes, mut surface) = (DMat3::ZERO, DMat3::ZERO, DVec3::ZERO);
+        let (mut tangent_count, mut stroke_count) = (0, 0);
         for (i, s) in observations.directions.iter().enumerate() {
-            // Samples nearest this point, weighted sharply: where several normals blend,
-            // the tangents belong to no single vein plane.
-            let weights = &observations.direction_weights[i * n..(i + 1) * n];
-            let w = weights[j];
-            if w < NORMAL_MIN_WEIGHT || weights.iter().any(|&v| v > w) {
+            let Some(w) = nearest(&observations.direction_weights[i * n..(i + 1) * n], j) else {
                 continue;
-            }
-            let w = w.powi(4);
+            };
             let t = s.surface_vector(s.tangent).normalize_or_zero();
             if t == DVec3::ZERO || !t.is_finite() {
                 continue;
             }
-            scatter += DMat3::from_cols(t * t.x, t * t.y, t * t.z) * w;
-            normal_sum += s.normal * w;
-            count += 1;
+            tangents += outer(t, w);
+            surface += s.normal * w;
+            tangent_count += 1;
+        }
+        for stroke in &observations.strokes {
+            let range = stroke.levels.clone();
+            if range.len() < 3 {
+                continue;
+            }
+            let middle = range.start + range.len() / 2;
+            let Some(w) = nearest(&observations.level_weights[middle * n..(middle + 1) * n], j)
+            else {
+                continue;
+            };
+            let vertices: Vec<DVec3> = range.map(|i| observations.levels[i].position).collect();
+            let centroid = vertices.iter().fold(DVec3::ZERO, |a, p| a + *p) / vertices.len() as f64;
+            let covariance = vertices
+                .iter()
+                .fold(DMat3::ZERO, |m, v| m + outer(*v - centroid, 1.0));
+            let t = trace(&covariance);
+            if t > 0.0 && t.is_finite() {
+                // Each stroke counts by its weight, whatever its length.
+                strokes += covariance * (w / t);
+                stroke_count += 1;
+            }
         }
         let point = &mut set.control_points[j];
-        let start_normal =
-            rotation(DVec3::from_array(point.rotation.map(f64::to_radians))) * DVec3::X;
-        if count < 3 {
-            out.push(None);
-            continue;
+        let start = rotation(DVec3::from_array(point.rotation.map(f64::to_radians))) * DVec3::X;
+        let surface = surface.normalize_or_zero();
+        let mut candidates: Vec<DVec3> = Vec::new();
+        if tangent_count >= 3 {
+            let mut scatters = vec![tangents];
+            if stroke_count >= 2 {
+                scatters
+                    .push(strokes * (1.0 / trace(&strokes)) + tangents * (1.0 / trace(&tangents)));
+            }
+            for scatter in scatters {
+                for tilted_away in [true, false] {
+                    let c = least_direction(scatter, surface, tilted_away);
+                    // Distinct candidates only (within 1°, either sign).
+                    if candidates
+                        .iter()
+                        .all(|d| d.dot(c).abs() < 1f64.to_radians().cos())
+                    {
+                        candidates.push(c);
+                    }
+                }
+            }
         }
-        let mean_normal = normal_sum.normalize_or_zero();
-        let trace = scatter.x_axis.x + scatter.y_axis.y + scatter.z_axis.z;
-        scatter += DMat3::from_cols(
-            mean_normal * mean_normal.x,
-            mean_normal * mean_normal.y,
-            mean_normal * mean_normal.z,
-        ) * (NORMAL_TILT_PENALTY * trace);
-        let m = Matrix3::from_fn(|r, c| scatter.col(c)[r]);
-        let eigen = m.symmetric_eigen();
-        let smallest = (0..3)
-            .min_by(|&a, &b| eigen.eigenvalues[a].total_cmp(&eigen.eigenvalues[b]))
-            .unwrap_or(0);
-        let v = eigen.eigenvectors.column(smallest);
-        let mut normal = DVec3::new(v[0], v[1], v[2]).normalize();
-        if normal.dot(start_normal) < 0.0 {
-            normal = -normal;
+        for c in &mut candidates {
+            if c.dot(start) < 0.0 {
+                *c = -*c;
+            }
         }
-        // R e_x = (cos rz cos ry, sin rz cos ry, −sin ry); the roll rx stays.
-        point.rotation[1] = (-normal.z).clamp(-1.0, 1.0).asin().to_degrees();
-        point.rotation[2] = normal.y.atan2(normal.x).to_degrees();
-        out.push(Some(normal));
+        if let Some(normal) = candidates.first() {
+            let (ry, rz) = normal_angles(*normal);
+            point.rotation[1] = ry.to_degrees();
+            point.rotation[2] = rz.to_degrees();
+        }
+        out.push(candidates);
     }
     out
+}
+
+/// `(ry, rz)` in radians with `R e_x = normal`: `R e_x = (cos rz cos ry, sin rz cos ry,
+/// −sin ry)`, whatever rx.
+pub fn normal_angles(normal: DVec3) -> (f64, f64) {
+    (
+        (-normal.z).clamp(-1.0, 1.0).asin(),
+        normal.y.atan2(normal.x),
+    )
 }
 
 /// Sets the scale along each vein normal (and, with `offset_too`, the offset along it) from

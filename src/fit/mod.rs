@@ -335,28 +335,94 @@ const TURNS: [i32; 9] = [0, 1, -1, 2, -2, 3, -3, 4, -4];
 /// interpolated as numbers (the paper's Fig. 7), so a neighbour off by half a turn twists
 /// the veins between them. For each control point in turn (two sweeps), keep the choice
 /// of [`TURNS`] with the lowest cost of the direction and level residuals.
-fn resolve_turns(problem: &GeometricProblem, seen: &[bool]) -> DVector<f64> {
+fn resolve_turns(
+    problem: &GeometricProblem,
+    seen: &[bool],
+    candidates: &[Vec<glam::DVec3>],
+) -> DVector<f64> {
     let mut x = problem.start.clone();
     let per_point = problem.layout.per_point();
     let cost = |x: &DVector<f64>| lm::NormalEquations::cost(problem, x).unwrap_or(f64::INFINITY);
     let mut best = cost(&x);
     for _sweep in 0..2 {
         for j in (0..problem.layout.points).filter(|&j| seen[j]) {
-            let (ry, rz) = (x[j * per_point + 1], x[j * per_point + 2]);
-            let mut choice = (x[j * per_point + 1], x[j * per_point + 2]);
-            for k in TURNS {
-                let mut candidate = x.clone();
-                candidate[j * per_point + 1] = if k % 2 == 0 { ry } else { -ry };
-                candidate[j * per_point + 2] = rz + f64::from(k) * std::f64::consts::PI;
-                let c = cost(&candidate);
-                // A real improvement, not rounding (an unseen point must stay put).
-                if c < best - 1e-9 * best.abs() {
-                    best = c;
-                    choice = (candidate[j * per_point + 1], candidate[j * per_point + 2]);
+            let (ry0, rz0) = (x[j * per_point + 1], x[j * per_point + 2]);
+            // The current angles (from the first candidate normal), each other candidate
+            // as angles near them, then their half-turns.
+            let mut bases = vec![(ry0, rz0)];
+            for normal in candidates.get(j).into_iter().flatten().skip(1) {
+                let (ry, rz) = init::normal_angles(*normal);
+                let turns = ((rz0 - rz) / std::f64::consts::TAU).round();
+                bases.push((ry, rz + turns * std::f64::consts::TAU));
+            }
+            let mut choice = (ry0, rz0);
+            for (b, &(ry, rz)) in bases.iter().enumerate() {
+                for k in TURNS {
+                    if b == 0 && k == 0 {
+                        continue;
+                    }
+                    let mut candidate = x.clone();
+                    candidate[j * per_point + 1] = if k % 2 == 0 { ry } else { -ry };
+                    candidate[j * per_point + 2] = rz + f64::from(k) * std::f64::consts::PI;
+                    let c = cost(&candidate);
+                    // Only a clear improvement turns a point further (candidates come in
+                    // order of size); rounding never moves an unseen one.
+                    if c < best - TURN_GAIN * best.abs() {
+                        best = c;
+                        choice = (candidate[j * per_point + 1], candidate[j * per_point + 2]);
+                    }
                 }
             }
             x[j * per_point + 1] = choice.0;
             x[j * per_point + 2] = choice.1;
+        }
+    }
+    x
+}
+
+/// Share of the cost a further half-turn, roll or flip must save to be taken.
+const TURN_GAIN: f64 = 1e-6;
+
+/// Rolls tried about each vein normal, degrees.
+const ROLLS: [f64; 8] = [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0];
+
+/// For turbulent textures: for each seen control point (one sweep), the roll about its
+/// vein normal (`rx` + [`ROLLS`]) and the normal's sign with the lowest cost.
+fn search_roll_and_sign(problem: &GeometricProblem, seen: &[bool]) -> DVector<f64> {
+    let mut x = problem.start.clone();
+    let per_point = problem.layout.per_point();
+    let cost = |x: &DVector<f64>| lm::NormalEquations::cost(problem, x).unwrap_or(f64::INFINITY);
+    let mut best = cost(&x);
+    for j in (0..problem.layout.points).filter(|&j| seen[j]) {
+        let base = [0, 1, 2].map(|c| x[j * per_point + c]);
+        let mut choice = base;
+        for flip in [false, true] {
+            for roll in ROLLS {
+                if !flip && roll == 0.0 {
+                    continue;
+                }
+                let mut candidate = x.clone();
+                let angles = [
+                    base[0] + roll.to_radians(),
+                    if flip { -base[1] } else { base[1] },
+                    if flip {
+                        base[2] + std::f64::consts::PI
+                    } else {
+                        base[2]
+                    },
+                ];
+                for (c, a) in angles.iter().enumerate() {
+                    candidate[j * per_point + c] = *a;
+                }
+                let c = cost(&candidate);
+                if c < best - TURN_GAIN * best.abs() {
+                    best = c;
+                    choice = angles;
+                }
+            }
+        }
+        for (c, a) in choice.iter().enumerate() {
+            x[j * per_point + c] = *a;
         }
     }
     x
@@ -444,11 +510,10 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
     );
     // Which points the strokes see (the others keep their start through every search).
     let mut seen = vec![true; set.control_points.len()];
+    let mut normal_candidates = vec![Vec::new(); set.control_points.len()];
     if planar && has(FitField::Rotation) && solver.global_start {
-        seen = init::initialise_normals(&mut set, &observations)
-            .iter()
-            .map(Option::is_some)
-            .collect();
+        normal_candidates = init::initialise_normals(&mut set, &observations);
+        seen = normal_candidates.iter().map(|c| !c.is_empty()).collect();
     }
     stages.push(StageSummary {
         name: "start".into(),
@@ -498,7 +563,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
             Some(Levels::Free),
             schedule[0],
         );
-        set = problem.set_at(&resolve_turns(&problem, &seen));
+        set = problem.set_at(&resolve_turns(&problem, &seen, &normal_candidates));
     }
     let mut last_termination = None;
     let mut converged = true;
@@ -582,6 +647,22 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
                 let best = usize::from(costs[1] < costs[0]);
                 set = candidates[best].clone();
             }
+        }
+        // The first level with turbulence sees what the plain veins could not: the roll
+        // about each vein normal and the normal's sign move the noise.
+        if octaves > 0
+            && schedule[0] == 0
+            && level == 1
+            && has(FitField::Rotation)
+            && solver.global_start
+        {
+            let problem = make_problem(
+                Layout::new(&[FitField::Rotation], points),
+                &set,
+                Some(solver.levels),
+                octaves,
+            );
+            set = problem.set_at(&search_roll_and_sign(&problem, &seen));
         }
         // 3. Crests: every geometric field.
         let fields = usable(&geometric);

@@ -29,6 +29,11 @@ use super::lm::{Linearisation, NormalEquations};
 use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
 use super::observations::{Observations, Sample};
 
+/// Where the model has no vein direction or no phase gradient, the residual is this many
+/// scales: as wrong as a stroke can be, so a degenerate set (veins lying in the surface)
+/// never fits better than a real one. Its Jacobian is 0.
+const UNDEFINED_RESIDUAL_SCALES: f64 = 10.0;
+
 /// The geometric fields a [`Layout`] can hold, in parameter order.
 pub const GEOMETRIC_FIELDS: [FitField; 4] = [
     FitField::Rotation,
@@ -275,14 +280,23 @@ impl GeometricProblem<'_> {
                 let ay = sample.pixel_rows[1].cross(sample.normal);
                 let m = DVec2::new(ax.dot(l.phase_gradient), ay.dot(l.phase_gradient));
                 let q = m.length_squared();
+                let scale2 = s.direction_scale * s.direction_scale;
                 if !(q > 1e-300 && q.is_finite()) {
+                    // No vein direction here (the veins lie in the surface): as wrong as a
+                    // stroke can be, not free.
+                    let r = UNDEFINED_RESIDUAL_SCALES * s.direction_scale;
+                    let (rho, drho) = s.loss.rho(r * r / scale2);
+                    rows.cost = 0.5 * scale2 * rho;
+                    rows.residuals = vec![drho.sqrt() * r, 0.0];
+                    if with_jacobian {
+                        rows.jacobian = vec![0.0; 2 * p];
+                    }
                     return rows;
                 }
                 let u = DVec2::new(m.x * m.x - m.y * m.y, 2.0 * m.x * m.y) / q;
                 let t = sample.tangent;
                 let target = DVec2::new(t.x * t.x - t.y * t.y, 2.0 * t.x * t.y);
                 let r = u - target;
-                let scale2 = s.direction_scale * s.direction_scale;
                 let (rho, drho) = s.loss.rho(r.length_squared() / scale2);
                 let root = drho.sqrt();
                 rows.cost = 0.5 * scale2 * rho;
@@ -324,6 +338,7 @@ impl GeometricProblem<'_> {
                 }
                 // φ, image-gradient magnitude and ∂φ/∂θ at every vertex.
                 let mut vertices = Vec::with_capacity(range.len());
+                let mut undefined: Vec<(f64, f64)> = Vec::new();
                 for i in range {
                     let sample = &obs.levels[i];
                     let (w, gw) = (
@@ -337,6 +352,12 @@ impl GeometricProblem<'_> {
                         DVec2::new(ga.dot(l.phase_gradient), gb.dot(l.phase_gradient));
                     let g = image_gradient.length();
                     if !(g > 1e-12 && g.is_finite()) {
+                        // The phase does not change across the surface here: the vertex is
+                        // as far from its vein as a residual can say.
+                        let scale2 = s.level_scale_px * s.level_scale_px;
+                        let r = UNDEFINED_RESIDUAL_SCALES * s.level_scale_px;
+                        let (rho, drho) = s.loss.rho(r * r / scale2);
+                        undefined.push((0.5 * scale2 * rho, drho.sqrt() * r));
                         continue;
                     }
                     // ∂φ/∂θ and ∂g/∂θ, g = |G ∇φ| the image-gradient magnitude.
@@ -361,6 +382,13 @@ impl GeometricProblem<'_> {
                         }
                     }
                     vertices.push((phi, g, dphi, dg));
+                }
+                for (cost, r) in &undefined {
+                    rows.cost += cost;
+                    rows.residuals.push(*r);
+                    if with_jacobian {
+                        rows.jacobian.extend(std::iter::repeat_n(0.0, p));
+                    }
                 }
                 if vertices.len() < 2 {
                     return rows;
