@@ -223,10 +223,10 @@ def simulation_scenes():
     marble = lambda p, rot, c1, c2, t: point(p, "marble", rot, 0.4, c1, c2, t)
     scene("drum-marble", (verts, faces), ring("drum", 3.0, 1.2, 6, 1.5, ".jpg"),
           {"order": 2, "radius": 1.0, "control_points": [
-              marble([1, 0, 0.6], [0, 25, 15], "#eeeae2", "#595650", 0.3),
-              marble([-0.5, 0.87, 0.6], [0, -20, 40], "#ece6dc", "#5e574e", 0.3),
-              marble([-0.5, -0.87, 0.6], [10, 35, -30], "#f0ede7", "#55534f", 0.3),
-              marble([0, 0, 1.2], [0, 50, 0], "#ebe6dd", "#615a50", 0.3)]},
+              marble([1, 0, 0.6], [0, 25, 15], "#eeeae2", "#595650", 0.15),
+              marble([-0.5, 0.87, 0.6], [0, -20, 40], "#ece6dc", "#5e574e", 0.15),
+              marble([-0.5, -0.87, 0.6], [10, 35, -30], "#f0ede7", "#55534f", 0.15),
+              marble([0, 0, 1.2], [0, 50, 0], "#ebe6dd", "#615a50", 0.15)]},
           {"photos": photo, "annotations": {"jitter_px": 0.5, "outlier_fraction": 0.1, "max_strokes": 24,
                                             "drop_fraction": 0.1, "cut_fraction": 0.2}},
           root=SIMULATION_ROOT, camera={**camera, "k1": -0.04})
