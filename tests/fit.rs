@@ -275,6 +275,20 @@ fn round_trip(
     tcf::tcf::ControlSet,
     serde_json::Value,
 ) {
+    let (truth, fitted, summary, _) = round_trip_with_record(controls, project);
+    (truth, fitted, summary)
+}
+
+/// [`round_trip`], with the simulation's record of which strokes are outliers.
+fn round_trip_with_record(
+    controls: &str,
+    project: &str,
+) -> (
+    tcf::tcf::ControlSet,
+    tcf::tcf::ControlSet,
+    serde_json::Value,
+    serde_json::Value,
+) {
     let dir = tempfile::tempdir().unwrap();
     sphere_scene(dir.path(), controls, project);
     let data = dir.path().join("data");
@@ -285,15 +299,21 @@ fn round_trip(
         .arg(&data)
         .arg("-o")
         .arg(&out)
+        .arg("--quiet")
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    eprintln!("{}", String::from_utf8_lossy(&o.stderr));
     let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
     let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    (truth, fitted, summary)
+    let read = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    (
+        truth,
+        fitted,
+        read(out.join("summary.json")),
+        read(data.join("simulation.json")),
+    )
 }
 
 /// Three sine points with all three angles turned, far from the default start (the roll

@@ -110,8 +110,54 @@ pub struct FitSummary {
     pub unobservable: Vec<Unobservable>,
     /// RMS of the colour residuals, linear units (`null` without a colour stage).
     pub colour_rms: Option<f64>,
+    /// Residuals at the fitted set, per photograph.
+    pub photos: Vec<PhotoResiduals>,
     /// Total wall time, seconds.
     pub seconds: f64,
+}
+
+/// Median and 95th percentile of a set of values (`null` when empty).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Spread {
+    /// Values.
+    pub count: usize,
+    /// Median.
+    pub median: Option<f64>,
+    /// 95th percentile.
+    pub p95: Option<f64>,
+}
+
+impl Spread {
+    fn of(values: &[f64]) -> Self {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+                .copied()
+        };
+        Self {
+            count: v.len(),
+            median: at(0.5),
+            p95: at(0.95),
+        }
+    }
+}
+
+/// The residuals of one photograph at the fitted set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PhotoResiduals {
+    /// The image NAME.
+    pub name: String,
+    /// Strokes read.
+    pub strokes: usize,
+    /// Angles between strokes and fitted vein directions, degrees.
+    pub direction_deg: Spread,
+    /// Distances of stroke vertices from their vein, pixels.
+    pub level_px: Spread,
+    /// Strokes (indices in the photograph's labelme file) the fitted texture does not
+    /// explain: their median direction error is beyond where the robust loss gives them
+    /// a fifth of a good stroke's weight.
+    pub unexplained_strokes: Vec<usize>,
 }
 
 /// A fitted set and its summary.
@@ -741,6 +787,56 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
         }
     }
 
+    // Residuals per photograph at the fitted geometry.
+    let photos = {
+        let problem = make_problem(
+            Layout::new(&last_problem_fields, points),
+            &set,
+            Some(solver.levels),
+            full,
+        );
+        let x = problem.start.clone();
+        let (directions, levels) = problem.measures(&x);
+        // Cauchy weight 1/(1 + s) below 0.2: |Δu| = 2 sin Δθ beyond 2 scales.
+        let limit = (solver.direction_scale).clamp(0.0, 1.0).asin().to_degrees() * 2.0;
+        dataset
+            .photos
+            .iter()
+            .enumerate()
+            .map(|(index, photo)| {
+                let strokes: Vec<&observations::StrokeSamples> = observations
+                    .strokes
+                    .iter()
+                    .filter(|s| s.photo == index)
+                    .collect();
+                let angles: Vec<f64> = strokes
+                    .iter()
+                    .flat_map(|s| s.directions.clone().filter_map(|i| directions[i]))
+                    .collect();
+                let distances: Vec<f64> = strokes
+                    .iter()
+                    .flat_map(|s| s.levels.clone().filter_map(|i| levels[i]))
+                    .collect();
+                let unexplained = strokes
+                    .iter()
+                    .filter(|s| {
+                        let a: Vec<f64> =
+                            s.directions.clone().filter_map(|i| directions[i]).collect();
+                        Spread::of(&a).median.is_some_and(|m| m > limit)
+                    })
+                    .map(|s| s.index)
+                    .collect();
+                PhotoResiduals {
+                    name: photo.name.clone(),
+                    strokes: photo.strokes.len(),
+                    direction_deg: Spread::of(&angles),
+                    level_px: Spread::of(&distances),
+                    unexplained_strokes: unexplained,
+                }
+            })
+            .collect()
+    };
+
     // 4. Colours.
     let mut colour_rms = None;
     let mut colour_samples = 0;
@@ -830,6 +926,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
         },
         unobservable,
         colour_rms,
+        photos,
         seconds: clock.elapsed().as_secs_f64(),
     };
     set.fit = Some(serde_json::json!({

@@ -468,6 +468,73 @@ impl GeometricProblem<'_> {
         )
     }
 
+    /// The residuals at `x` in plain units, per sample: the angle between the stroke and
+    /// the model's vein direction (degrees, undirected; `None` where the model has none),
+    /// and per level sample its distance from its stroke's level set (pixels; the level
+    /// as the settings say).
+    pub fn measures(&self, x: &DVector<f64>) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
+        let set = self.set_at(x);
+        let (attributes, _) = point_attributes(&set, &self.layout);
+        let obs = self.observations;
+        let n = obs.control_points;
+        let directions = obs
+            .directions
+            .par_iter()
+            .enumerate()
+            .map(|(i, sample)| {
+                let l = self.local(
+                    &attributes,
+                    sample,
+                    &obs.direction_weights[i * n..(i + 1) * n],
+                    &obs.direction_weight_gradients[i * n..(i + 1) * n],
+                );
+                l.phase?;
+                let d = sample.normal.cross(l.phase_gradient);
+                let m = sample.image_vector(d);
+                if !(m.length_squared() > 1e-300) {
+                    return None;
+                }
+                let cos = m.normalize().dot(sample.tangent).abs().min(1.0);
+                Some(cos.acos().to_degrees())
+            })
+            .collect();
+        let mut levels = vec![None; obs.levels.len()];
+        for stroke in &obs.strokes {
+            let values: Vec<(usize, f64, f64)> = stroke
+                .levels
+                .clone()
+                .filter_map(|i| {
+                    let sample = &obs.levels[i];
+                    let l = self.local(
+                        &attributes,
+                        sample,
+                        &obs.level_weights[i * n..(i + 1) * n],
+                        &obs.level_weight_gradients[i * n..(i + 1) * n],
+                    );
+                    let g = DVec2::new(
+                        sample.image_gradient_rows[0].dot(l.phase_gradient),
+                        sample.image_gradient_rows[1].dot(l.phase_gradient),
+                    )
+                    .length();
+                    (g > 1e-12 && g.is_finite()).then_some((i, l.phase?, g))
+                })
+                .collect();
+            if values.len() < 2 {
+                continue;
+            }
+            let total: f64 = values.iter().map(|v| 1.0 / (v.2 * v.2)).sum();
+            let mean = values.iter().map(|v| v.1 / (v.2 * v.2)).sum::<f64>() / total;
+            let level = match self.settings.levels {
+                Some(Levels::Crest) => self.settings.crest + (mean - self.settings.crest).round(),
+                _ => mean,
+            };
+            for (i, phi, g) in values {
+                levels[i] = Some((phi - level).abs() / g);
+            }
+        }
+        (directions, levels)
+    }
+
     /// Residual count at `x`.
     pub fn residual_count(&self, x: &DVector<f64>) -> usize {
         self.rows(x, false).iter().map(|b| b.residuals.len()).sum()
