@@ -491,7 +491,7 @@ impl GeometricProblem<'_> {
                 l.phase?;
                 let d = sample.normal.cross(l.phase_gradient);
                 let m = sample.image_vector(d);
-                if !(m.length_squared() > 1e-300) {
+                if m.length_squared().is_nan() || m.length_squared() <= 1e-300 {
                     return None;
                 }
                 let cos = m.normalize().dot(sample.tangent).abs().min(1.0);
