@@ -624,3 +624,25 @@ fn fit_rejects_what_it_cannot_fit_with_status_2() {
         "{message}"
     );
 }
+
+#[test]
+fn an_interrupted_fit_returns_its_start_marked_so() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), TURNED, r#"{"fit": ["rotation", "scale"]}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let dataset = Dataset::load(&data).unwrap();
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let control = tcf::fit::FitControl {
+        interrupt: Some(flag),
+        observer: None,
+    };
+    let outcome = tcf::fit::fit(&dataset, &control).unwrap();
+    let s = &outcome.summary;
+    assert!(!s.converged);
+    assert_eq!(s.termination, Some(tcf::fit::lm::Termination::Interrupted));
+    // Written as any fitted set: finite, and marked in its own `fit` object.
+    let text = outcome.controls.to_json();
+    assert!(text.contains("\"interrupted\"") && !text.contains("NaN"));
+    tcf::tcf::ControlSet::from_json(&text, Path::new("controls.json")).unwrap();
+}

@@ -2,11 +2,16 @@
 
 use std::path::PathBuf;
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::error::{Error, Result};
 use crate::fit::dataset::Dataset;
-use crate::fit::{FitOutcome, fit};
+use crate::fit::lm::Termination;
+use crate::fit::{FitControl, FitOutcome, fit};
 use crate::io::{create_dir, write_atomically};
 
 /// Arguments of `tcf fit`.
@@ -51,7 +56,29 @@ pub fn run(args: &FitArgs) -> Result<()> {
             args.dataset.display()
         );
     }
-    let outcome = fit(&dataset)?;
+    // Ctrl-C or a termination signal ends the current iteration and writes the best set
+    // so far (a second one, if the handler cannot be installed, kills as usual).
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let flag = interrupt.clone();
+    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new_spinner().with_style(
+            ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        )
+    };
+    let spinner = bar.clone();
+    let control = FitControl {
+        interrupt: Some(interrupt),
+        observer: Some(Arc::new(move |stage: &str, iteration: u64, cost: f64| {
+            spinner.set_message(format!("{stage}: iteration {iteration}, cost {cost:.6e}"));
+            spinner.tick();
+        })),
+    };
+    let outcome = fit(&dataset, &control)?;
+    bar.finish_and_clear();
     write_outcome(&outcome, &args.output)?;
     let s = &outcome.summary;
     if !args.quiet {
@@ -80,6 +107,12 @@ pub fn run(args: &FitArgs) -> Result<()> {
                 "NOT converged"
             }
         );
+    }
+    if s.termination == Some(Termination::Interrupted) {
+        return Err(Error::Failed(format!(
+            "interrupted: wrote the best set so far to {}, marked so",
+            args.output.join("controls.json").display()
+        )));
     }
     if args.strict && !s.converged {
         return Err(Error::Failed(

@@ -54,20 +54,25 @@ pub enum Termination {
     NoReduction,
     /// The iteration cap.
     IterationCap,
+    /// Interrupted (Ctrl-C or a termination signal): the best parameters so far.
+    Interrupted,
 }
 
 impl Termination {
     /// Whether it counts as converged.
     pub fn converged(self) -> bool {
-        !matches!(self, Self::IterationCap)
+        !matches!(self, Self::IterationCap | Self::Interrupted)
     }
 }
 
 /// The argmin state of this solver: parameters, gradient and Hessian are nalgebra types.
 pub type LmState = IterState<DVector<f64>, DVector<f64>, (), DMatrix<f64>, (), f64>;
 
+/// Called after every iteration with its number and cost.
+pub type IterationObserver = std::sync::Arc<dyn Fn(u64, f64) + Send + Sync>;
+
 /// The solver's settings and its working state.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct LevenbergMarquardt {
     /// Stop when `(f − f_new) / f` of an accepted step is below this.
     pub cost_tolerance: f64,
@@ -84,6 +89,10 @@ pub struct LevenbergMarquardt {
     termination: Option<Termination>,
     /// Cost after every iteration (the first entry is the start).
     pub history: Vec<f64>,
+    /// Set from outside to stop at the end of the iteration, keeping the best so far.
+    pub interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Told of every iteration.
+    pub observer: Option<IterationObserver>,
 }
 
 impl Default for LevenbergMarquardt {
@@ -98,11 +107,25 @@ impl Default for LevenbergMarquardt {
             cost: f64::INFINITY,
             termination: None,
             history: Vec::new(),
+            interrupt: None,
+            observer: None,
         }
     }
 }
 
 impl LevenbergMarquardt {
+    /// The default settings, stopped by `interrupt` and told of every iteration.
+    pub fn controlled(
+        interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+        observer: Option<IterationObserver>,
+    ) -> Self {
+        Self {
+            interrupt,
+            observer,
+            ..Self::default()
+        }
+    }
+
     /// Why it stopped, once it has (the iteration cap when argmin stopped it).
     pub fn termination(&self) -> Termination {
         self.termination.unwrap_or(Termination::IterationCap)
@@ -222,7 +245,17 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
         Ok((state.param(x).cost(lin.cost).gradient(lin.gradient), None))
     }
 
-    fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
+    fn terminate(&mut self, state: &LmState) -> TerminationStatus {
+        if let Some(observer) = &self.observer {
+            observer(state.get_iter(), self.cost);
+        }
+        let interrupted = self
+            .interrupt
+            .as_ref()
+            .is_some_and(|flag| flag.load(std::sync::atomic::Ordering::SeqCst));
+        if interrupted && self.termination.is_none() {
+            self.stop(Termination::Interrupted);
+        }
         match self.termination {
             Some(why) => {
                 TerminationStatus::Terminated(TerminationReason::SolverExit(format!("{why:?}")))
@@ -367,6 +400,36 @@ mod tests {
             (2, Termination::IterationCap)
         );
         assert!(m.cost < 0.5 * (4.4f64 * 4.4 + 2.2 * 2.2));
+    }
+
+    #[test]
+    fn an_interrupt_stops_with_the_best_so_far() {
+        let problem = Residuals(|x: &DVector<f64>| {
+            (
+                DVector::from_vec(vec![10.0 * (x[1] - x[0] * x[0]), 1.0 - x[0]]),
+                DMatrix::from_row_slice(2, 2, &[-20.0 * x[0], 10.0, -1.0, 0.0]),
+            )
+        });
+        let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let (f, s) = (flag.clone(), seen.clone());
+        let solver = LevenbergMarquardt {
+            interrupt: Some(flag),
+            // Raise the flag after the third iteration.
+            observer: Some(std::sync::Arc::new(move |iteration, cost| {
+                s.lock().unwrap().push(cost);
+                if iteration >= 3 {
+                    f.store(true, std::sync::atomic::Ordering::SeqCst);
+                }
+            })),
+            ..LevenbergMarquardt::default()
+        };
+        let m = minimise(problem, DVector::from_vec(vec![-1.2, 1.0]), solver, 200).unwrap();
+        assert_eq!(m.termination, Termination::Interrupted);
+        assert!(!m.termination.converged());
+        assert!(m.iterations <= 4, "{}", m.iterations);
+        assert!(m.cost < 12.1 && m.x.iter().all(|v| v.is_finite()));
+        assert!(!seen.lock().unwrap().is_empty());
     }
 
     #[test]

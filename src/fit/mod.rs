@@ -321,6 +321,7 @@ fn run_stage(
     problem: &GeometricProblem,
     start: DVector<f64>,
     max_iterations: u64,
+    control: &FitControl,
 ) -> Result<(DVector<f64>, StageSummary)> {
     let clock = Instant::now();
     let residuals = problem.residual_count(&start);
@@ -340,13 +341,14 @@ fn run_stage(
             },
         ));
     }
-    let m = minimise(
-        problem,
-        start,
-        LevenbergMarquardt::default(),
-        max_iterations,
-    )
-    .map_err(|e| Error::Failed(format!("the {name} stage failed: {e}")))?;
+    let observer: Option<lm::IterationObserver> = control.observer.clone().map(|o| {
+        let name = name.to_string();
+        std::sync::Arc::new(move |iteration: u64, cost: f64| o(&name, iteration, cost))
+            as lm::IterationObserver
+    });
+    let solver = LevenbergMarquardt::controlled(control.interrupt.clone(), observer);
+    let m = minimise(problem, start, solver, max_iterations)
+        .map_err(|e| Error::Failed(format!("the {name} stage failed: {e}")))?;
     let summary = StageSummary {
         name: name.into(),
         parameters: problem.layout.len(),
@@ -489,8 +491,29 @@ fn flip_normals(set: &ControlSet, seen: &[bool]) -> ControlSet {
     flipped
 }
 
+/// Told of every iteration: the stage, the iteration and the cost.
+pub type FitObserver = std::sync::Arc<dyn Fn(&str, u64, f64) + Send + Sync>;
+
+/// How a caller follows and stops a fit.
+#[derive(Clone, Default)]
+pub struct FitControl {
+    /// Set to stop: the current stage ends after its iteration, later stages are skipped,
+    /// and the best set so far is returned, marked interrupted.
+    pub interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Told of every iteration.
+    pub observer: Option<FitObserver>,
+}
+
+impl FitControl {
+    fn interrupted(&self) -> bool {
+        self.interrupt
+            .as_ref()
+            .is_some_and(|f| f.load(std::sync::atomic::Ordering::SeqCst))
+    }
+}
+
 /// Fits the dataset's control set.
-pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
+pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let clock = Instant::now();
     let project = &dataset.project;
     let solver = &project.solver;
@@ -619,6 +642,9 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
         .filter(|f| has(*f))
         .collect();
     for (level, &octaves) in schedule.iter().enumerate() {
+        if control.interrupted() {
+            break;
+        }
         let suffix = if schedule.len() > 1 {
             format!(" ({octaves} octaves)")
         } else {
@@ -650,6 +676,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
                 &problem,
                 problem.start.clone(),
                 solver.max_iterations,
+                control,
             )?;
             set = problem.set_at(&x);
             if let Some(t) = summary.termination {
@@ -711,6 +738,9 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
             set = problem.set_at(&search_roll_and_sign(&problem, &seen));
         }
         // 3. Crests: every geometric field.
+        if control.interrupted() {
+            break;
+        }
         let fields = usable(&geometric);
         if !fields.is_empty() {
             let problem = make_problem(
@@ -728,6 +758,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
                 &problem,
                 problem.start.clone(),
                 solver.max_iterations,
+                control,
             )?;
             set = problem.set_at(&x);
             if let Some(t) = summary.termination {
@@ -840,7 +871,7 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
     // 4. Colours.
     let mut colour_rms = None;
     let mut colour_samples = 0;
-    if has(FitField::Colour1) || has(FitField::Colour2) {
+    if (has(FitField::Colour1) || has(FitField::Colour2)) && !control.interrupted() {
         let clock = Instant::now();
         let samples = colours::colour_samples(dataset, solver.colour_stride_px)?;
         let tcf = Tcf::new(&set, project.pattern);
@@ -911,6 +942,10 @@ pub fn fit(dataset: &Dataset) -> Result<FitOutcome> {
     }
     for (p, u) in set.control_points.iter_mut().zip(uncertainties) {
         p.uncertainty = Some(u);
+    }
+    if control.interrupted() {
+        converged = false;
+        last_termination = Some(Termination::Interrupted);
     }
     let summary = FitSummary {
         version: SUMMARY_VERSION,
