@@ -1,6 +1,7 @@
 //! The command line (SPEC §6): clap structs holding raw values, validated into the
 //! library's types before any work starts. Nothing in the library imports this module.
 
+mod bench_fit;
 mod eval;
 mod fit;
 mod render;
@@ -70,6 +71,9 @@ pub enum Command {
     /// A fit that stops without converging is written all the same, marked so in its
     /// summary.
     Fit(fit::FitArgs),
+    /// Time tcf's solver on a fixed problem and export it for another solver (benchmark).
+    #[command(hide = true)]
+    BenchFit(bench_fit::BenchFitArgs),
 }
 
 /// The pattern settings a scene may change, as flags.
@@ -133,5 +137,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Render(args) => render::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Fit(args) => fit::run(&args),
+        Command::BenchFit(args) => bench_fit::run(&args),
     }
 }

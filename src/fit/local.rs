@@ -98,6 +98,60 @@ pub fn local_attributes(
     (values, value_gradients)
 }
 
+/// Phase and value of the pattern at world point `point` with local attributes `a`, over
+/// any dual-number type: `P′ = S⁻¹ Rᵀ (P − T)`, `R = Rz Ry Rx`.
+fn texture_phase_value<D: DualNum<f64> + Copy>(
+    kind: TextureKind,
+    params: &PatternParams,
+    point: [D; 3],
+    a: &[D; LOCAL],
+    turbulence_on: bool,
+) -> (Option<D>, D) {
+    let d = [0, 1, 2].map(|i| point[i] - a[index::OFFSET + i]);
+    let (sx, cx) = a[index::ROTATION].sin_cos();
+    let (sy, cy) = a[index::ROTATION + 1].sin_cos();
+    let (sz, cz) = a[index::ROTATION + 2].sin_cos();
+    // Columns of R (images of the world axes), as in `texture_space::rotation`.
+    let c0 = [cz * cy, sz * cy, -sy];
+    let c1 = [cz * sy * sx - sz * cx, sz * sy * sx + cz * cx, cy * sx];
+    let c2 = [cz * sy * cx + sz * sx, sz * sy * cx - cz * sx, cy * cx];
+    let dot = |c: &[D; 3]| c[0] * d[0] + c[1] * d[1] + c[2] * d[2];
+    let texture_point = [
+        dot(&c0) / a[index::SCALE],
+        dot(&c1) / a[index::SCALE + 1],
+        dot(&c2) / a[index::SCALE + 2],
+    ];
+    phase_and_value(
+        kind,
+        texture_point,
+        a[index::TURBULENCE],
+        turbulence_on,
+        params,
+    )
+}
+
+/// The phase (`None` without a vein texture), its world gradient and the value at `p`,
+/// without derivatives by the attributes: what a cost needs, at a tenth of the work.
+pub fn local_values(
+    kind: TextureKind,
+    params: &PatternParams,
+    p: DVec3,
+    values: &[f64; LOCAL],
+    value_gradients: &[DVec3; LOCAL],
+    turbulence_on: bool,
+) -> (Option<f64>, DVec3, f64) {
+    let a: [Inner; LOCAL] = std::array::from_fn(|i| inner(values[i], value_gradients[i]));
+    let point: [Inner; 3] = [0, 1, 2].map(|i| Inner::from_re(p[i]).derivative(i));
+    let (phase, value) = texture_phase_value(kind, params, point, &a, turbulence_on);
+    match phase {
+        Some(phase) => {
+            let (phi, gradient) = inner_parts(&phase);
+            (Some(phi), gradient, value.re)
+        }
+        None => (None, DVec3::ZERO, value.re),
+    }
+}
+
 /// The local derivatives at world point `p` of a single-texture set, from the local
 /// attributes there (`values`, indexed by [`index`]) and their world gradients.
 /// `turbulence_on`: evaluate the turbulence octaves (needed where τ ≠ 0 or τ is fitted).
@@ -117,28 +171,7 @@ pub fn local_derivatives(
         g[i] = 1.0;
         Outer::from_re(inner(p[i], g))
     });
-    // P′ = S⁻¹ Rᵀ (P − T), R = Rz Ry Rx.
-    let d = [0, 1, 2].map(|i| point[i] - a[index::OFFSET + i]);
-    let (sx, cx) = a[index::ROTATION].sin_cos();
-    let (sy, cy) = a[index::ROTATION + 1].sin_cos();
-    let (sz, cz) = a[index::ROTATION + 2].sin_cos();
-    // Columns of R (images of the world axes), as in `texture_space::rotation`.
-    let c0 = [cz * cy, sz * cy, -sy];
-    let c1 = [cz * sy * sx - sz * cx, sz * sy * sx + cz * cx, cy * sx];
-    let c2 = [cz * sy * cx + sz * sx, sz * sy * cx - cz * sx, cy * cx];
-    let dot = |c: &[Outer; 3]| c[0] * d[0] + c[1] * d[1] + c[2] * d[2];
-    let texture_point = [
-        dot(&c0) / a[index::SCALE],
-        dot(&c1) / a[index::SCALE + 1],
-        dot(&c2) / a[index::SCALE + 2],
-    ];
-    let (phase, value) = phase_and_value(
-        kind,
-        texture_point,
-        a[index::TURBULENCE],
-        turbulence_on,
-        params,
-    );
+    let (phase, value) = texture_phase_value(kind, params, point, &a, turbulence_on);
     let outer_parts = |x: &Outer| -> ((f64, DVec3), [(f64, DVec3); LOCAL]) {
         let e = x.eps.unwrap_generic(Const::<LOCAL>, U1);
         (
@@ -193,6 +226,12 @@ mod tests {
             assert!((l.phase.unwrap() - e.phase.unwrap()).abs() < 1e-12);
             assert!((l.value - e.value).abs() < 1e-12);
             assert!((l.phase_gradient - e.phase_gradient).length() < 1e-9);
+            let (phase, gradient, value) =
+                local_values(TextureKind::Marble, tcf.params(), p, &a, &g, true);
+            assert_eq!(phase, l.phase);
+            assert!(
+                (gradient - l.phase_gradient).length() < 1e-12 && (value - l.value).abs() < 1e-15
+            );
         }
     }
 

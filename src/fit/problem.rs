@@ -229,14 +229,12 @@ impl GeometricProblem<'_> {
         set
     }
 
-    /// Local derivatives at a sample whose weights are `w` and `gw`.
-    fn local(
-        &self,
+    /// The local attributes at a sample whose weights are `w` and `gw`.
+    fn interpolate(
         attributes: &[[f64; LOCAL]],
-        sample: &Sample,
         w: &[f64],
         gw: &[DVec3],
-    ) -> LocalDerivatives {
+    ) -> ([f64; LOCAL], [DVec3; LOCAL]) {
         let mut a = [0.0; LOCAL];
         let mut ga = [DVec3::ZERO; LOCAL];
         for (j, point) in attributes.iter().enumerate() {
@@ -245,6 +243,50 @@ impl GeometricProblem<'_> {
                 ga[l] += gw[j] * point[l];
             }
         }
+        (a, ga)
+    }
+
+    /// Local derivatives at a sample (only the phase, its gradient and the value, all
+    /// derivatives zero, when `with_jacobian` is false: a cost needs no more).
+    fn evaluate(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        sample: &Sample,
+        w: &[f64],
+        gw: &[DVec3],
+        with_jacobian: bool,
+    ) -> LocalDerivatives {
+        if with_jacobian {
+            return self.local(attributes, sample, w, gw);
+        }
+        let (a, ga) = Self::interpolate(attributes, w, gw);
+        let (phase, phase_gradient, value) = super::local::local_values(
+            self.kind,
+            &self.params,
+            sample.position,
+            &a,
+            &ga,
+            self.turbulence_on,
+        );
+        LocalDerivatives {
+            phase,
+            phase_gradient,
+            dphase: [0.0; LOCAL],
+            dphase_gradient: [DVec3::ZERO; LOCAL],
+            value,
+            dvalue: [0.0; LOCAL],
+        }
+    }
+
+    /// Local derivatives at a sample whose weights are `w` and `gw`.
+    fn local(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        sample: &Sample,
+        w: &[f64],
+        gw: &[DVec3],
+    ) -> LocalDerivatives {
+        let (a, ga) = Self::interpolate(attributes, w, gw);
         local_derivatives(
             self.kind,
             &self.params,
@@ -271,7 +313,7 @@ impl GeometricProblem<'_> {
                     &obs.direction_weights[i * n..(i + 1) * n],
                     &obs.direction_weight_gradients[i * n..(i + 1) * n],
                 );
-                let l = self.local(&attributes, sample, w, gw);
+                let l = self.evaluate(&attributes, sample, w, gw, with_jacobian);
                 let mut rows = Rows::default();
                 if l.phase.is_none() {
                     return rows;
@@ -345,7 +387,7 @@ impl GeometricProblem<'_> {
                         &obs.level_weights[i * n..(i + 1) * n],
                         &obs.level_weight_gradients[i * n..(i + 1) * n],
                     );
-                    let l = self.local(&attributes, sample, w, gw);
+                    let l = self.evaluate(&attributes, sample, w, gw, with_jacobian);
                     let Some(phi) = l.phase else { continue };
                     let [ga, gb] = sample.image_gradient_rows;
                     let image_gradient =
@@ -482,11 +524,12 @@ impl GeometricProblem<'_> {
             .par_iter()
             .enumerate()
             .map(|(i, sample)| {
-                let l = self.local(
+                let l = self.evaluate(
                     &attributes,
                     sample,
                     &obs.direction_weights[i * n..(i + 1) * n],
                     &obs.direction_weight_gradients[i * n..(i + 1) * n],
+                    false,
                 );
                 l.phase?;
                 let d = sample.normal.cross(l.phase_gradient);
@@ -505,11 +548,12 @@ impl GeometricProblem<'_> {
                 .clone()
                 .filter_map(|i| {
                     let sample = &obs.levels[i];
-                    let l = self.local(
+                    let l = self.evaluate(
                         &attributes,
                         sample,
                         &obs.level_weights[i * n..(i + 1) * n],
                         &obs.level_weight_gradients[i * n..(i + 1) * n],
+                        false,
                     );
                     let g = DVec2::new(
                         sample.image_gradient_rows[0].dot(l.phase_gradient),
