@@ -400,6 +400,9 @@ fn scales_and_colours_come_back_with_the_veins() {
     );
     assert_eq!(summary["converged"], true);
     assert!(median(&axis_errors(&truth, &fitted)) <= 1.0);
+    // The errors are of the size the Cramér–Rao bound at the truth allows.
+    let z = summary["against_truth"]["rms_z"].as_f64().unwrap();
+    assert!(z > 0.1 && z < 3.0, "RMS z {z}");
     for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
         let scale = (f.scale[0] / t.scale[0] - 1.0).abs();
         assert!(scale <= 0.02, "scale {} against {}", f.scale[0], t.scale[0]);

@@ -110,10 +110,44 @@ pub struct FitSummary {
     pub unobservable: Vec<Unobservable>,
     /// RMS of the colour residuals, linear units (`null` without a colour stage).
     pub colour_rms: Option<f64>,
+    /// Where the dataset has a `truth.json`: the fit's errors against the Cramér–Rao bound.
+    pub against_truth: Option<AgainstTruth>,
     /// Residuals at the fitted set, per photograph.
     pub photos: Vec<PhotoResiduals>,
     /// Total wall time, seconds.
     pub seconds: f64,
+}
+
+/// The geometric parameters' errors against the truth, in units of their Cramér–Rao
+/// bound: the standard deviation `σ (JᵀJ)⁺` at the truth (J the robustly weighted
+/// Jacobian there, σ² the residual variance there). For an efficient estimator the
+/// z-scores `(fitted − true) / bound` are standard normal: RMS 1, median |z| 0.67.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgainstTruth {
+    /// Observable parameters compared.
+    pub parameters: usize,
+    /// RMS of the z-scores.
+    pub rms_z: Option<f64>,
+    /// Median |z|.
+    pub median_abs_z: Option<f64>,
+    /// Per parameter: control point, field, component, error (file units: degrees, scale
+    /// ratio − 1, mesh units) and z-score.
+    pub errors: Vec<ParameterError>,
+}
+
+/// One parameter's error against the truth.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParameterError {
+    /// Control-point index.
+    pub control_point: usize,
+    /// Field.
+    pub field: FitField,
+    /// Component.
+    pub component: usize,
+    /// Fitted minus true, in file units (degrees for rotation, relative for scale).
+    pub error: f64,
+    /// Error over its Cramér–Rao bound.
+    pub z: f64,
 }
 
 /// Median and 95th percentile of a set of values (`null` when empty).
@@ -818,6 +852,60 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         }
     }
 
+    // The errors against the truth, in units of the bound there.
+    let against_truth = match &dataset.truth {
+        Some(truth) if truth.control_points.len() == points && !last_problem_fields.is_empty() => {
+            let problem = make_problem(
+                Layout::new(&last_problem_fields, points),
+                truth,
+                Some(solver.levels),
+                full,
+            );
+            let x_true = problem.start.clone();
+            let x_fit = problem.layout.pack(&set);
+            let (_, j) = problem.jacobian(&x_true);
+            let cost = lm::NormalEquations::cost(&problem, &x_true).unwrap_or(f64::INFINITY);
+            let (observable, bound) = observability(&j, cost);
+            let layout = &problem.layout;
+            let mut errors = Vec::new();
+            for i in 0..layout.len() {
+                let (Some(sigma), true) = (bound[i], observable[i]) else {
+                    continue;
+                };
+                if sigma.is_nan() || sigma <= 0.0 {
+                    continue;
+                }
+                let (jp, k) = (i / layout.per_point(), i % layout.per_point());
+                let local = layout.local(k);
+                let (field, component) = problem::field_and_component(local);
+                let delta = x_fit[i] - x_true[i];
+                let error = match field {
+                    FitField::Rotation => delta.to_degrees(),
+                    FitField::Scale => delta.exp() - 1.0,
+                    _ => delta,
+                };
+                errors.push(ParameterError {
+                    control_point: jp,
+                    field,
+                    component,
+                    error,
+                    z: delta / sigma,
+                });
+            }
+            let z: Vec<f64> = errors.iter().map(|e| e.z).collect();
+            let rms = (!z.is_empty())
+                .then(|| (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt());
+            let abs: Vec<f64> = z.iter().map(|v| v.abs()).collect();
+            Some(AgainstTruth {
+                parameters: errors.len(),
+                rms_z: rms,
+                median_abs_z: Spread::of(&abs).median,
+                errors,
+            })
+        }
+        _ => None,
+    };
+
     // Residuals per photograph at the fitted geometry.
     let photos = {
         let problem = make_problem(
@@ -961,6 +1049,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         },
         unobservable,
         colour_rms,
+        against_truth,
         photos,
         seconds: clock.elapsed().as_secs_f64(),
     };

@@ -131,6 +131,19 @@ impl Layout {
     }
 }
 
+/// The field and component of a local attribute index.
+pub fn field_and_component(local: usize) -> (FitField, usize) {
+    let field = field_of(local);
+    (
+        field,
+        if field == FitField::Turbulence {
+            0
+        } else {
+            local % 3
+        },
+    )
+}
+
 /// The field a local attribute index belongs to (its component is `local % 3`).
 fn field_of(local: usize) -> FitField {
     match local {
