@@ -280,6 +280,9 @@ pub struct Solver {
     pub control_points: u32,
     /// Find a global start from the strokes (false: start from controls.json's values).
     pub global_start: bool,
+    /// Keep only this many nearest control points' weights at each sample (0: all of
+    /// them, exactly); the weight left out is bounded and reported in the summary.
+    pub nearest: u32,
 }
 
 impl Default for Solver {
@@ -296,6 +299,7 @@ impl Default for Solver {
             colour_stride_px: 4,
             control_points: 8,
             global_start: true,
+            nearest: 0,
         }
     }
 }

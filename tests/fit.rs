@@ -7,8 +7,8 @@ use std::process::Command;
 use tcf::fit::dataset::Dataset;
 use tcf::fit::observations::{Observations, SamplingSettings};
 use tcf::fit::problem::{GeometricProblem, Layout, ResidualSettings};
+use tcf::fit::weights::Weighting;
 use tcf::project::{FitField, Levels, Loss};
-use tcf::tcf::WeightKernel;
 
 const TCF: &str = env!("CARGO_BIN_EXE_tcf");
 
@@ -111,7 +111,7 @@ fn the_jacobian_matches_central_differences() {
         .iter()
         .map(|p| glam::DVec3::from_array(p.position))
         .collect();
-    let kernel = WeightKernel::new(&positions, truth.order, truth.radius);
+    let kernel = Weighting::new(&positions, truth.order, truth.radius, 0);
     let obs = Observations::new(
         &dataset,
         &kernel,
@@ -184,7 +184,7 @@ fn residuals_vanish_at_the_truth_on_noise_free_data() {
         .iter()
         .map(|p| glam::DVec3::from_array(p.position))
         .collect();
-    let kernel = WeightKernel::new(&positions, truth.order, truth.radius);
+    let kernel = Weighting::new(&positions, truth.order, truth.radius, 0);
     let obs = Observations::new(
         &dataset,
         &kernel,
@@ -542,6 +542,28 @@ fn a_control_point_nothing_sees_is_reported_and_left_alone() {
     assert!(median(&axis_errors(&truth, &fitted)[..3]) <= 1.0);
     let text = serde_json::to_string(&summary).unwrap();
     assert!(!text.contains("NaN") && !text.contains("inf"));
+    assert_eq!(
+        summary["observations"]["neglected_weight"]["bound_max"],
+        0.0
+    );
+
+    // Keeping the three nearest points' weights leaves the far one out everywhere: the
+    // same fit, and the weight left out is reported as next to nothing.
+    let (_, nearest, summary) = round_trip(
+        &far,
+        r#"{"fit": ["rotation", "scale"], "annotations": {"jitter_px": 0.3, "max_strokes": 40}, "solver": {"nearest": 3}}"#,
+    );
+    assert_eq!(summary["observations"]["nearest"], 3);
+    let neglected = &summary["observations"]["neglected_weight"];
+    assert!(
+        neglected["measured_max"].as_f64().unwrap() < 1e-6,
+        "{neglected}"
+    );
+    assert!(
+        neglected["measured_max"].as_f64().unwrap() <= neglected["bound_max"].as_f64().unwrap()
+    );
+    let errors = axis_errors(&truth, &nearest);
+    assert!(median(&errors[..3]) <= 1.0, "{errors:?}");
 }
 
 #[test]

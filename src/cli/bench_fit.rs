@@ -19,9 +19,9 @@ use crate::fit::dataset::Dataset;
 use crate::fit::lm::{LevenbergMarquardt, minimise};
 use crate::fit::observations::{Observations, SamplingSettings};
 use crate::fit::problem::{GeometricProblem, Layout, ResidualSettings};
+use crate::fit::weights::Weighting;
 use crate::io::write_atomically;
 use crate::project::{FitField, Loss};
-use crate::tcf::WeightKernel;
 
 /// Arguments of `tcf bench-fit`.
 #[derive(Debug, Args)]
@@ -49,11 +49,11 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         .iter()
         .map(|p| glam::DVec3::from_array(p.position))
         .collect();
-    let kernel = WeightKernel::new(&positions, start.order, start.radius);
+    let weighting = Weighting::new(&positions, start.order, start.radius, 0);
     let s = &dataset.project.solver;
     let observations = Observations::new(
         &dataset,
-        &kernel,
+        &weighting,
         &SamplingSettings {
             spacing_px: s.sample_spacing_px,
             max_view_angle_deg: s.max_view_angle_deg,
@@ -98,16 +98,20 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         .iter()
         .enumerate()
         .map(|(i, d)| {
+            // Dense rows: every point's weight (all are kept).
+            let (points, w, gw) = observations.direction_weights.row(i);
+            let (mut weights, mut gradients) = (vec![0.0; n], vec![[0.0; 3]; n]);
+            for ((&j, w), g) in points.iter().zip(w).zip(gw) {
+                weights[j as usize] = *w;
+                gradients[j as usize] = g.to_array();
+            }
             json!({
                 "p": d.position.to_array(),
                 "ax": d.pixel_rows[0].cross(d.normal).to_array(),
                 "ay": d.pixel_rows[1].cross(d.normal).to_array(),
                 "t": d.tangent.to_array(),
-                "w": &observations.direction_weights[i * n..(i + 1) * n],
-                "gw": observations.direction_weight_gradients[i * n..(i + 1) * n]
-                    .iter()
-                    .map(|g| g.to_array())
-                    .collect::<Vec<_>>(),
+                "w": weights,
+                "gw": gradients,
             })
         })
         .collect();

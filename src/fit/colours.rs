@@ -24,6 +24,8 @@ use crate::observe::back_project;
 use crate::project::Photos;
 use crate::tcf::{Scratch, Tcf};
 
+use super::weights::Weighting;
+
 use super::dataset::Dataset;
 
 /// Share of the largest support (Σ of a colour's design entries) below which a colour is
@@ -158,11 +160,15 @@ pub struct ColourFit {
     pub samples: usize,
 }
 
+/// One sample's sparse design row (unknown, coefficient) and the known part of its model.
+type DesignRow = (Vec<(usize, f64)>, [f64; 3]);
+
 /// Solves the colours of `tcf`'s control points (the set's geometry as fitted) from the
-/// samples; `fit1`/`fit2` say which palette colours are unknowns (others stay at
-/// `start1`/`start2`, linear).
+/// samples, with the weights of `weighting` (all points, or the nearest); `fit1`/`fit2`
+/// say which palette colours are unknowns (others stay at `start1`/`start2`, linear).
 pub fn solve_colours(
     tcf: &Tcf,
+    weighting: &Weighting,
     samples: &[ColourSample],
     start1: &[[f64; 3]],
     start2: &[[f64; 3]],
@@ -170,65 +176,67 @@ pub fn solve_colours(
     fit2: bool,
 ) -> ColourFit {
     let n = tcf.len();
-    // Per sample: shading, value, weights.
-    let rows: Vec<(f64, f64, Vec<f64>)> = samples
+    let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
+    let table = weighting.table(&positions);
+    let values: Vec<f64> = samples
         .par_iter()
         .map_init(Scratch::default, |scratch, s| {
-            let v = tcf.evaluate(s.position, scratch).value;
-            let w = tcf.weights(s.position, scratch).to_vec();
-            (s.shading, v, w)
+            tcf.evaluate(s.position, scratch).value
         })
         .collect();
-    let unknowns: Vec<(usize, usize)> = (0..n)
-        .flat_map(|j| {
-            let mut u = Vec::new();
-            if fit1 {
-                u.push((1, j));
+    // Unknown k: (palette, point), both palettes of a point side by side.
+    let per_point = usize::from(fit1) + usize::from(fit2);
+    let k = per_point * n;
+    let index = |palette: usize, j: usize| -> Option<usize> {
+        match (palette, fit1, fit2) {
+            (1, true, _) => Some(j * per_point),
+            (2, true, true) => Some(j * per_point + 1),
+            (2, false, true) => Some(j * per_point),
+            _ => None,
+        }
+    };
+    // Per sample: the sparse design row and the part of the model that is known.
+    let rows: Vec<DesignRow> = (0..samples.len())
+        .into_par_iter()
+        .map(|i| {
+            let (f, v) = (samples[i].shading, values[i]);
+            let (points, w, _) = table.row(i);
+            let mut design = Vec::with_capacity(2 * points.len());
+            let mut known = [0.0; 3];
+            for (&j, w) in points.iter().zip(w) {
+                let j = j as usize;
+                for (palette, d, start) in
+                    [(1, f * (1.0 - v) * w, start1[j]), (2, f * v * w, start2[j])]
+                {
+                    match index(palette, j) {
+                        Some(u) => design.push((u, d)),
+                        None => (0..3).for_each(|c| known[c] += d * start[c]),
+                    }
+                }
             }
-            if fit2 {
-                u.push((2, j));
-            }
-            u
+            (design, known)
         })
         .collect();
-    let k = unknowns.len();
-    let design = |(f, v, w): &(f64, f64, Vec<f64>), (palette, j): (usize, usize)| {
-        if palette == 1 {
-            f * (1.0 - v) * w[j]
-        } else {
-            f * v * w[j]
-        }
-    };
-    let known = |(f, v, w): &(f64, f64, Vec<f64>), c: usize| {
-        let mut sum = 0.0;
-        for j in 0..n {
-            if !fit1 {
-                sum += f * (1.0 - v) * w[j] * start1[j][c];
-            }
-            if !fit2 {
-                sum += f * v * w[j] * start2[j][c];
-            }
-        }
-        sum
-    };
     let mut robust = vec![1.0; samples.len()];
     let mut solution = vec![[0.0; 3]; k];
     let mut covariance_diagonal = vec![0.0; k];
+    let mut support = vec![0.0; k];
+    for (design, _) in &rows {
+        for (u, d) in design {
+            support[*u] += d.abs();
+        }
+    }
     let mut rms = 0.0;
     for _pass in 0..4 {
         let mut a = nalgebra::DMatrix::<f64>::zeros(k, k);
         let mut b = nalgebra::DMatrix::<f64>::zeros(k, 3);
-        for ((row, s), r) in rows.iter().zip(samples).zip(&robust) {
-            let d: Vec<f64> = unknowns.iter().map(|&u| design(row, u)).collect();
-            for p in 0..k {
-                if d[p] == 0.0 {
-                    continue;
-                }
-                for q in 0..k {
-                    a[(p, q)] += r * d[p] * d[q];
+        for (((design, known), s), r) in rows.iter().zip(samples).zip(&robust) {
+            for &(p, dp) in design {
+                for &(q, dq) in design {
+                    a[(p, q)] += r * dp * dq;
                 }
                 for c in 0..3 {
-                    b[(p, c)] += r * d[p] * (s.observed[c] - known(row, c));
+                    b[(p, c)] += r * dp * (s.observed[c] - known[c]);
                 }
             }
         }
@@ -238,34 +246,33 @@ pub fn solve_colours(
             .sum::<f64>()
             .max(f64::MIN_POSITIVE);
         let ridge = 1e-9 * trace / k.max(1) as f64;
-        for (p, &(palette, j)) in unknowns.iter().enumerate() {
-            a[(p, p)] += ridge;
-            let start = if palette == 1 { start1[j] } else { start2[j] };
-            for c in 0..3 {
-                b[(p, c)] += ridge * start[c];
+        for j in 0..n {
+            for (palette, start) in [(1, start1[j]), (2, start2[j])] {
+                if let Some(p) = index(palette, j) {
+                    a[(p, p)] += ridge;
+                    for c in 0..3 {
+                        b[(p, c)] += ridge * start[c];
+                    }
+                }
             }
         }
         let Some(cholesky) = a.clone().cholesky() else {
             break;
         };
         let x = cholesky.solve(&b);
-        for p in 0..k {
-            solution[p] = [x[(p, 0)], x[(p, 1)], x[(p, 2)]];
+        for (p, value) in solution.iter_mut().enumerate() {
+            *value = [x[(p, 0)], x[(p, 1)], x[(p, 2)]];
         }
         let inverse = cholesky.inverse();
         // Residuals, their robust scale and the Huber weights of the next pass.
         let residuals: Vec<f64> = rows
             .iter()
             .zip(samples)
-            .map(|(row, s)| {
+            .map(|((design, known), s)| {
                 let mut sum = 0.0;
                 for (c, observed) in s.observed.iter().enumerate() {
-                    let model = known(row, c)
-                        + unknowns
-                            .iter()
-                            .zip(&solution)
-                            .map(|(&u, x)| design(row, u) * x[c])
-                            .sum::<f64>();
+                    let model =
+                        known[c] + design.iter().map(|&(u, d)| d * solution[u][c]).sum::<f64>();
                     sum += (observed - model).powi(2);
                 }
                 (sum / 3.0).sqrt()
@@ -280,22 +287,11 @@ pub fn solve_colours(
             .map(|r| if *r <= scale { 1.0 } else { scale / r })
             .collect();
         let used: f64 = robust.iter().sum();
-        rms = (residuals
-            .iter()
-            .zip(&robust)
-            .map(|(r, w)| w * r * r)
-            .sum::<f64>()
-            / used.max(1.0))
-        .sqrt();
+        let weighted: f64 = residuals.iter().zip(&robust).map(|(r, w)| w * r * r).sum();
+        rms = (weighted / used.max(1.0)).sqrt();
         let dof = (samples.len() as f64 - k as f64).max(1.0);
-        let sigma2 = residuals
-            .iter()
-            .zip(&robust)
-            .map(|(r, w)| w * r * r)
-            .sum::<f64>()
-            / dof;
-        for p in 0..k {
-            covariance_diagonal[p] = inverse[(p, p)] * sigma2;
+        for (p, c) in covariance_diagonal.iter_mut().enumerate() {
+            *c = inverse[(p, p)] * weighted / dof;
         }
     }
     let mut fit = ColourFit {
@@ -306,25 +302,23 @@ pub fn solve_colours(
         rms,
         samples: samples.len(),
     };
-    // Support of each unknown: whether any sample weighs on it.
-    let support: Vec<f64> = unknowns
-        .iter()
-        .map(|&u| rows.iter().map(|row| design(row, u).abs()).sum())
-        .collect();
     let most = support.iter().copied().fold(0.0, f64::max);
-    for (p, &(palette, j)) in unknowns.iter().enumerate() {
-        // A colour the pixels barely weigh on stays at its start, with no uncertainty.
-        if support[p].is_nan() || support[p] <= UNSEEN_SUPPORT * most {
-            continue;
-        }
-        let value = solution[p].map(|c| c.clamp(0.0, 1.0));
-        let sigma = Some(covariance_diagonal[p].max(0.0).sqrt());
-        if palette == 1 {
-            fit.colour1[j] = value;
-            fit.colour1_sigma[j] = sigma;
-        } else {
-            fit.colour2[j] = value;
-            fit.colour2_sigma[j] = sigma;
+    for j in 0..n {
+        for palette in [1, 2] {
+            let Some(p) = index(palette, j) else { continue };
+            // A colour the pixels barely weigh on stays at its start, with no uncertainty.
+            if support[p].is_nan() || support[p] <= UNSEEN_SUPPORT * most {
+                continue;
+            }
+            let value = solution[p].map(|c| c.clamp(0.0, 1.0));
+            let sigma = Some(covariance_diagonal[p].max(0.0).sqrt());
+            if palette == 1 {
+                fit.colour1[j] = value;
+                fit.colour1_sigma[j] = sigma;
+            } else {
+                fit.colour2[j] = value;
+                fit.colour2_sigma[j] = sigma;
+            }
         }
     }
     fit

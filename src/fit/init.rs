@@ -69,48 +69,57 @@ fn trace(m: &DMat3) -> f64 {
 /// roll about the normal kept.
 pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> Vec<Vec<DVec3>> {
     let n = observations.control_points;
-    let nearest = |weights: &[f64], j: usize| {
-        let w = weights[j];
-        (w >= NORMAL_MIN_WEIGHT && !weights.iter().any(|&v| v > w)).then(|| w.powi(4))
+    // The point a sample is nearest to (by weight), if it weighs enough, and w⁴.
+    let nearest = |row: super::weights::Row| -> Option<(usize, f64)> {
+        let (points, weights, _) = row;
+        let (k, w) = weights
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))?;
+        (*w >= NORMAL_MIN_WEIGHT).then(|| (points[k] as usize, w.powi(4)))
     };
+    let mut tangents = vec![DMat3::ZERO; n];
+    let mut strokes = vec![DMat3::ZERO; n];
+    let mut surfaces = vec![DVec3::ZERO; n];
+    let mut tangent_counts = vec![0usize; n];
+    let mut stroke_counts = vec![0usize; n];
+    for (i, s) in observations.directions.iter().enumerate() {
+        let Some((j, w)) = nearest(observations.direction_weights.row(i)) else {
+            continue;
+        };
+        let t = s.surface_vector(s.tangent).normalize_or_zero();
+        if t == DVec3::ZERO || !t.is_finite() {
+            continue;
+        }
+        tangents[j] += outer(t, w);
+        surfaces[j] += s.normal * w;
+        tangent_counts[j] += 1;
+    }
+    for stroke in &observations.strokes {
+        let range = stroke.levels.clone();
+        if range.len() < 3 {
+            continue;
+        }
+        let middle = range.start + range.len() / 2;
+        let Some((j, w)) = nearest(observations.level_weights.row(middle)) else {
+            continue;
+        };
+        let vertices: Vec<DVec3> = range.map(|i| observations.levels[i].position).collect();
+        let centroid = vertices.iter().fold(DVec3::ZERO, |a, p| a + *p) / vertices.len() as f64;
+        let covariance = vertices
+            .iter()
+            .fold(DMat3::ZERO, |m, v| m + outer(*v - centroid, 1.0));
+        let t = trace(&covariance);
+        if t > 0.0 && t.is_finite() {
+            // Each stroke counts by its weight, whatever its length.
+            strokes[j] += covariance * (w / t);
+            stroke_counts[j] += 1;
+        }
+    }
     let mut out = Vec::with_capacity(n);
     for j in 0..n {
-        let (mut tangents, mut strokes, mut surface) = (DMat3::ZERO, DMat3::ZERO, DVec3::ZERO);
-        let (mut tangent_count, mut stroke_count) = (0, 0);
-        for (i, s) in observations.directions.iter().enumerate() {
-            let Some(w) = nearest(&observations.direction_weights[i * n..(i + 1) * n], j) else {
-                continue;
-            };
-            let t = s.surface_vector(s.tangent).normalize_or_zero();
-            if t == DVec3::ZERO || !t.is_finite() {
-                continue;
-            }
-            tangents += outer(t, w);
-            surface += s.normal * w;
-            tangent_count += 1;
-        }
-        for stroke in &observations.strokes {
-            let range = stroke.levels.clone();
-            if range.len() < 3 {
-                continue;
-            }
-            let middle = range.start + range.len() / 2;
-            let Some(w) = nearest(&observations.level_weights[middle * n..(middle + 1) * n], j)
-            else {
-                continue;
-            };
-            let vertices: Vec<DVec3> = range.map(|i| observations.levels[i].position).collect();
-            let centroid = vertices.iter().fold(DVec3::ZERO, |a, p| a + *p) / vertices.len() as f64;
-            let covariance = vertices
-                .iter()
-                .fold(DMat3::ZERO, |m, v| m + outer(*v - centroid, 1.0));
-            let t = trace(&covariance);
-            if t > 0.0 && t.is_finite() {
-                // Each stroke counts by its weight, whatever its length.
-                strokes += covariance * (w / t);
-                stroke_count += 1;
-            }
-        }
+        let (tangents, strokes, surface) = (tangents[j], strokes[j], surfaces[j]);
+        let (tangent_count, stroke_count) = (tangent_counts[j], stroke_counts[j]);
         let point = &mut set.control_points[j];
         let start = rotation(DVec3::from_array(point.rotation.map(f64::to_radians))) * DVec3::X;
         let surface = surface.normalize_or_zero();
@@ -191,11 +200,9 @@ pub fn initialise_periods(
                 continue;
             };
             psi += phi * attributes.frame().scale.x;
-            for (w, v) in weights
-                .iter_mut()
-                .zip(&observations.level_weights[i * n..(i + 1) * n])
-            {
-                *w += v;
+            let (points, w, _) = observations.level_weights.row(i);
+            for (&j, v) in points.iter().zip(w) {
+                weights[j as usize] += v;
             }
             count += 1;
         }

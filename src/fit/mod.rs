@@ -22,6 +22,7 @@ pub mod lm;
 pub mod local;
 pub mod observations;
 pub mod problem;
+pub mod weights;
 
 use std::time::Instant;
 
@@ -33,7 +34,7 @@ use crate::error::{Error, InputError, Result};
 use crate::project::{FitField, Levels, Project};
 use crate::simulate::crest_level;
 use crate::tcf::control_set::Uncertainty;
-use crate::tcf::{ControlPoint, ControlSet, Tcf, WeightKernel};
+use crate::tcf::{ControlPoint, ControlSet, Tcf};
 use crate::texture::TextureKind;
 
 use dataset::Dataset;
@@ -91,6 +92,24 @@ pub struct ObservationSummary {
     pub colour_samples: usize,
     /// What was dropped and why.
     pub dropped: Dropped,
+    /// Control points whose weights are kept at each sample (`null`: all).
+    pub nearest: Option<u32>,
+    /// The weight the truncation leaves out (all 0 when every point is kept).
+    pub neglected_weight: NeglectedWeight,
+}
+
+/// The weight left out by keeping only the nearest control points, over the direction
+/// and level samples.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NeglectedWeight {
+    /// The largest bound.
+    pub bound_max: f64,
+    /// The mean bound.
+    pub bound_mean: f64,
+    /// The largest weight left out, computed exactly at up to a thousand samples per kind.
+    pub measured_max: f64,
+    /// Its mean.
+    pub measured_mean: f64,
 }
 
 /// `summary.json`.
@@ -289,15 +308,13 @@ fn geometric_settings(project: &Project, levels: Option<Levels>, crest: f64) -> 
     }
 }
 
-/// Observability and standard deviations of the parameters at the end of a stage: from
-/// the column-scaled `JᵀJ`, eigenvalues below 1e-9 of the largest are the unseen
+/// Observability and standard deviations of the parameters at the end of a stage, from
+/// the normal matrix `h = JᵀJ` of `m` residuals with cost `cost`: from the column-scaled
+/// `JᵀJ`, eigenvalues below 1e-9 of the largest are the unseen
 /// directions; a parameter mostly in them (or in no residual) is unobservable. The
 /// covariance is `σ² (JᵀJ)⁺` on the seen subspace, σ² the residual variance.
-fn observability(jacobian: &DMatrix<f64>, cost: f64) -> (Vec<bool>, Vec<Option<f64>>) {
-    let p = jacobian.ncols();
-    let m = jacobian.nrows();
-    let jt = jacobian.transpose();
-    let h = &jt * jacobian;
+fn observability(h: &DMatrix<f64>, m: usize, cost: f64) -> (Vec<bool>, Vec<Option<f64>>) {
+    let p = h.ncols();
     let max_diagonal = (0..p).map(|i| h[(i, i)]).fold(0.0, f64::max);
     if p == 0 || max_diagonal <= 0.0 {
         return (vec![false; p], vec![None; p]);
@@ -347,6 +364,14 @@ fn observability(jacobian: &DMatrix<f64>, cost: f64) -> (Vec<bool>, Vec<Option<f
         deviation[i] = Some(variance.max(0.0).sqrt());
     }
     (observable, deviation)
+}
+
+/// [`observability`] of a problem at `x`, from its normal equations there.
+fn observability_at(problem: &GeometricProblem, x: &DVector<f64>) -> (Vec<bool>, Vec<Option<f64>>) {
+    match lm::NormalEquations::linearise(problem, x) {
+        Ok(lin) => observability(&lin.hessian, problem.residual_count(x), lin.cost),
+        Err(_) => (vec![false; x.len()], vec![None; x.len()]),
+    }
 }
 
 /// Runs one geometric LM stage, returning the solution and its summary.
@@ -559,7 +584,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         Some(s) => s.clone(),
         None => {
             // Place points over the annotated surface, from samples with a throw-away kernel.
-            let probe = WeightKernel::new(&[glam::DVec3::ZERO], 2.0, 1.0);
+            let probe = weights::Weighting::new(&[glam::DVec3::ZERO], 2.0, 1.0, 0);
             let o = Observations::new(dataset, &probe, &sampling);
             let positions: Vec<glam::DVec3> = o.levels.iter().map(|s| s.position).collect();
             if positions.is_empty() {
@@ -599,8 +624,9 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         .iter()
         .map(|p| glam::DVec3::from_array(p.position))
         .collect();
-    let kernel = WeightKernel::new(&positions, set.order, set.radius);
-    let observations = Observations::new(dataset, &kernel, &sampling);
+    let weighting =
+        weights::Weighting::new(&positions, set.order, set.radius, solver.nearest as usize);
+    let observations = Observations::new(dataset, &weighting, &sampling);
     let fields = &project.fit;
     let has = |f: FitField| fields.contains(&f);
     let mut stages = Vec::new();
@@ -815,9 +841,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             full,
         );
         let x = problem.start.clone();
-        let (_, j) = problem.jacobian(&x);
-        let cost = lm::NormalEquations::cost(&problem, &x).unwrap_or(f64::INFINITY);
-        let (observable, deviation) = observability(&j, cost);
+        let (observable, deviation) = observability_at(&problem, &x);
         let layout = &problem.layout;
         for (jp, u) in uncertainties.iter_mut().enumerate() {
             let point = &set.control_points[jp];
@@ -863,9 +887,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             );
             let x_true = problem.start.clone();
             let x_fit = problem.layout.pack(&set);
-            let (_, j) = problem.jacobian(&x_true);
-            let cost = lm::NormalEquations::cost(&problem, &x_true).unwrap_or(f64::INFINITY);
-            let (observable, bound) = observability(&j, cost);
+            let (observable, bound) = observability_at(&problem, &x_true);
             let layout = &problem.layout;
             let mut errors = Vec::new();
             for i in 0..layout.len() {
@@ -975,6 +997,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             .collect();
         let fit = colours::solve_colours(
             &tcf,
+            &weighting,
             &samples,
             &start1,
             &start2,
@@ -1046,6 +1069,17 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             level_samples: observations.levels.len(),
             colour_samples,
             dropped: observations.dropped.clone(),
+            nearest: (solver.nearest > 0 && (solver.nearest as usize) < points)
+                .then_some(solver.nearest),
+            neglected_weight: {
+                let (d, l) = (&observations.direction_weights, &observations.level_weights);
+                NeglectedWeight {
+                    bound_max: d.neglected_max.max(l.neglected_max),
+                    bound_mean: 0.5 * (d.neglected_mean + l.neglected_mean),
+                    measured_max: d.neglected_measured_max.max(l.neglected_measured_max),
+                    measured_mean: 0.5 * (d.neglected_measured_mean + l.neglected_measured_mean),
+                }
+            },
         },
         unobservable,
         colour_rms,

@@ -15,9 +15,9 @@ use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::weights::{WeightTable, Weighting};
 use crate::geometry::camera::PosedCamera;
 use crate::observe::back_project;
-use crate::tcf::{Scratch, WeightKernel};
 
 use super::dataset::Dataset;
 
@@ -104,14 +104,10 @@ pub struct Observations {
     pub strokes: Vec<StrokeSamples>,
     /// Control points.
     pub control_points: usize,
-    /// `w_j` per direction sample, row-major (sample × control point).
-    pub direction_weights: Vec<f64>,
-    /// `∇w_j` per direction sample.
-    pub direction_weight_gradients: Vec<DVec3>,
-    /// `w_j` per level sample.
-    pub level_weights: Vec<f64>,
-    /// `∇w_j` per level sample.
-    pub level_weight_gradients: Vec<DVec3>,
+    /// The control points' weights (and gradients) at each direction sample.
+    pub direction_weights: WeightTable,
+    /// The control points' weights (and gradients) at each level sample.
+    pub level_weights: WeightTable,
     /// What was left out.
     pub dropped: Dropped,
 }
@@ -231,8 +227,8 @@ fn along(points: &[DVec2], spacing: f64) -> Vec<(DVec2, DVec2)> {
 }
 
 impl Observations {
-    /// Samples every stroke of `dataset`, with the weights of `kernel`'s control points.
-    pub fn new(dataset: &Dataset, kernel: &WeightKernel, settings: &SamplingSettings) -> Self {
+    /// Samples every stroke of `dataset`, with the weights of `weighting`'s control points.
+    pub fn new(dataset: &Dataset, weighting: &Weighting, settings: &SamplingSettings) -> Self {
         let min_cosine = settings.max_view_angle_deg.to_radians().cos();
         // (photo, stroke index, points) for every stroke, in order.
         let strokes: Vec<(usize, usize, &Vec<DVec2>)> = dataset
@@ -271,11 +267,9 @@ impl Observations {
             directions: Vec::new(),
             levels: Vec::new(),
             strokes: Vec::new(),
-            control_points: kernel.len(),
-            direction_weights: Vec::new(),
-            direction_weight_gradients: Vec::new(),
-            level_weights: Vec::new(),
-            level_weight_gradients: Vec::new(),
+            control_points: weighting.len(),
+            direction_weights: WeightTable::default(),
+            level_weights: WeightTable::default(),
             dropped: Dropped::default(),
         };
         for (s, ((photo, index, _), (vertices, directions))) in
@@ -321,33 +315,11 @@ impl Observations {
                 directions: direction_start..out.directions.len(),
             });
         }
-        (out.direction_weights, out.direction_weight_gradients) =
-            weight_table(kernel, &out.directions);
-        (out.level_weights, out.level_weight_gradients) = weight_table(kernel, &out.levels);
+        let positions = |samples: &[Sample]| samples.iter().map(|s| s.position).collect::<Vec<_>>();
+        out.direction_weights = weighting.table(&positions(&out.directions));
+        out.level_weights = weighting.table(&positions(&out.levels));
         out
     }
-}
-
-/// The weights and weight gradients of every control point at every sample.
-fn weight_table(kernel: &WeightKernel, samples: &[Sample]) -> (Vec<f64>, Vec<DVec3>) {
-    let n = kernel.len();
-    let rows: Vec<(Vec<f64>, Vec<DVec3>)> = samples
-        .par_iter()
-        .map_init(Scratch::default, |scratch, s| {
-            kernel.evaluate_with_gradient(s.position, scratch);
-            (
-                scratch.weights().to_vec(),
-                (0..n).map(|j| scratch.weight_gradient(j)).collect(),
-            )
-        })
-        .collect();
-    let mut weights = Vec::with_capacity(samples.len() * n);
-    let mut gradients = Vec::with_capacity(samples.len() * n);
-    for (w, g) in rows {
-        weights.extend(w);
-        gradients.extend(g);
-    }
-    (weights, gradients)
 }
 
 #[cfg(test)]

@@ -28,6 +28,7 @@ use crate::texture::{PatternParams, TextureKind};
 use super::lm::{Linearisation, NormalEquations};
 use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
 use super::observations::{Observations, Sample};
+use super::weights::Row;
 
 /// Where the model has no vein direction or no phase gradient, the residual is this many
 /// scales: as wrong as a stroke can be, so a degenerate set (veins lying in the surface)
@@ -225,13 +226,22 @@ pub struct GeometricProblem<'a> {
     pub start: DVector<f64>,
 }
 
-/// Residual blocks of one sample or stroke: residuals, their Jacobian rows (row-major,
-/// `len()` columns each) and the block's robust cost.
+/// Residual blocks of one sample or stroke: residuals, the parameter columns their
+/// Jacobian touches, its rows over those columns (row-major) and the block's robust cost.
 #[derive(Default)]
 struct Rows {
     residuals: Vec<f64>,
+    columns: Vec<usize>,
     jacobian: Vec<f64>,
     cost: f64,
+}
+
+/// The parameter columns of the control points `points` (sorted, each point's block).
+fn columns_of(points: &[u32], per_point: usize) -> Vec<usize> {
+    points
+        .iter()
+        .flat_map(|&j| (0..per_point).map(move |k| j as usize * per_point + k))
+        .collect()
 }
 
 impl GeometricProblem<'_> {
@@ -242,18 +252,16 @@ impl GeometricProblem<'_> {
         set
     }
 
-    /// The local attributes at a sample whose weights are `w` and `gw`.
-    fn interpolate(
-        attributes: &[[f64; LOCAL]],
-        w: &[f64],
-        gw: &[DVec3],
-    ) -> ([f64; LOCAL], [DVec3; LOCAL]) {
+    /// The local attributes at a sample whose weight row is `row`.
+    fn interpolate(attributes: &[[f64; LOCAL]], row: Row) -> ([f64; LOCAL], [DVec3; LOCAL]) {
+        let (points, w, gw) = row;
         let mut a = [0.0; LOCAL];
         let mut ga = [DVec3::ZERO; LOCAL];
-        for (j, point) in attributes.iter().enumerate() {
+        for ((&j, w), gw) in points.iter().zip(w).zip(gw) {
+            let point = &attributes[j as usize];
             for l in 0..LOCAL {
-                a[l] += w[j] * point[l];
-                ga[l] += gw[j] * point[l];
+                a[l] += w * point[l];
+                ga[l] += *gw * point[l];
             }
         }
         (a, ga)
@@ -265,14 +273,13 @@ impl GeometricProblem<'_> {
         &self,
         attributes: &[[f64; LOCAL]],
         sample: &Sample,
-        w: &[f64],
-        gw: &[DVec3],
+        row: Row,
         with_jacobian: bool,
     ) -> LocalDerivatives {
         if with_jacobian {
-            return self.local(attributes, sample, w, gw);
+            return self.local(attributes, sample, row);
         }
-        let (a, ga) = Self::interpolate(attributes, w, gw);
+        let (a, ga) = Self::interpolate(attributes, row);
         let (phase, phase_gradient, value) = super::local::local_values(
             self.kind,
             &self.params,
@@ -291,15 +298,9 @@ impl GeometricProblem<'_> {
         }
     }
 
-    /// Local derivatives at a sample whose weights are `w` and `gw`.
-    fn local(
-        &self,
-        attributes: &[[f64; LOCAL]],
-        sample: &Sample,
-        w: &[f64],
-        gw: &[DVec3],
-    ) -> LocalDerivatives {
-        let (a, ga) = Self::interpolate(attributes, w, gw);
+    /// Local derivatives at a sample whose weight row is `row`.
+    fn local(&self, attributes: &[[f64; LOCAL]], sample: &Sample, row: Row) -> LocalDerivatives {
+        let (a, ga) = Self::interpolate(attributes, row);
         local_derivatives(
             self.kind,
             &self.params,
@@ -315,21 +316,21 @@ impl GeometricProblem<'_> {
         let set = self.set_at(x);
         let (attributes, factors) = point_attributes(&set, &self.layout);
         let obs = self.observations;
-        let n = obs.control_points;
         let s = &self.settings;
-        let p = self.layout.len();
         let per_point = self.layout.per_point();
         let mut blocks: Vec<Rows> = Vec::new();
         if s.directions {
             blocks.par_extend(obs.directions.par_iter().enumerate().map(|(i, sample)| {
-                let (w, gw) = (
-                    &obs.direction_weights[i * n..(i + 1) * n],
-                    &obs.direction_weight_gradients[i * n..(i + 1) * n],
-                );
-                let l = self.evaluate(&attributes, sample, w, gw, with_jacobian);
+                let row = obs.direction_weights.row(i);
+                let l = self.evaluate(&attributes, sample, row, with_jacobian);
                 let mut rows = Rows::default();
                 if l.phase.is_none() {
                     return rows;
+                }
+                let (points, w, gw) = row;
+                let width = points.len() * per_point;
+                if with_jacobian {
+                    rows.columns = columns_of(points, per_point);
                 }
                 let ax = sample.pixel_rows[0].cross(sample.normal);
                 let ay = sample.pixel_rows[1].cross(sample.normal);
@@ -344,7 +345,7 @@ impl GeometricProblem<'_> {
                     rows.cost = 0.5 * scale2 * rho;
                     rows.residuals = vec![drho.sqrt() * r, 0.0];
                     if with_jacobian {
-                        rows.jacobian = vec![0.0; 2 * p];
+                        rows.jacobian = vec![0.0; 2 * width];
                     }
                     return rows;
                 }
@@ -366,17 +367,14 @@ impl GeometricProblem<'_> {
                     );
                     let e0 = (ax * u0x + ay * u0y) * root;
                     let e1 = (ax * u1x + ay * u1y) * root;
-                    let mut jac = vec![0.0; 2 * p];
-                    for j in 0..n {
-                        if w[j] == 0.0 && gw[j] == DVec3::ZERO {
-                            continue;
-                        }
+                    let mut jac = vec![0.0; 2 * width];
+                    for (e, (&j, (w, gw))) in points.iter().zip(w.iter().zip(gw)).enumerate() {
                         for k in 0..per_point {
                             let a = self.layout.local(k);
-                            let dg = l.dphase_gradient[a] * w[j] + gw[j] * l.dphase[a];
-                            let f = factors[j * per_point + k];
-                            jac[j * per_point + k] = e0.dot(dg) * f;
-                            jac[p + j * per_point + k] = e1.dot(dg) * f;
+                            let dg = l.dphase_gradient[a] * *w + *gw * l.dphase[a];
+                            let f = factors[j as usize * per_point + k];
+                            jac[e * per_point + k] = e0.dot(dg) * f;
+                            jac[width + e * per_point + k] = e1.dot(dg) * f;
                         }
                     }
                     rows.jacobian = jac;
@@ -391,16 +389,26 @@ impl GeometricProblem<'_> {
                 if range.len() < 2 {
                     return rows;
                 }
-                // φ, image-gradient magnitude and ∂φ/∂θ at every vertex.
+                // The columns of every point any vertex weighs on.
+                let mut points: Vec<u32> = range
+                    .clone()
+                    .flat_map(|i| obs.level_weights.row(i).0.iter().copied())
+                    .collect();
+                points.sort_unstable();
+                points.dedup();
+                let width = points.len() * per_point;
+                let slot = |j: u32| points.binary_search(&j).unwrap_or(0);
+                if with_jacobian {
+                    rows.columns = columns_of(&points, per_point);
+                }
+                // φ, image-gradient magnitude and ∂φ/∂θ, ∂g/∂θ (over the block's columns)
+                // at every vertex.
                 let mut vertices = Vec::with_capacity(range.len());
                 let mut undefined: Vec<(f64, f64)> = Vec::new();
                 for i in range {
                     let sample = &obs.levels[i];
-                    let (w, gw) = (
-                        &obs.level_weights[i * n..(i + 1) * n],
-                        &obs.level_weight_gradients[i * n..(i + 1) * n],
-                    );
-                    let l = self.evaluate(&attributes, sample, w, gw, with_jacobian);
+                    let row = obs.level_weights.row(i);
+                    let l = self.evaluate(&attributes, sample, row, with_jacobian);
                     let Some(phi) = l.phase else { continue };
                     let [ga, gb] = sample.image_gradient_rows;
                     let image_gradient =
@@ -415,22 +423,20 @@ impl GeometricProblem<'_> {
                         undefined.push((0.5 * scale2 * rho, drho.sqrt() * r));
                         continue;
                     }
-                    // ∂φ/∂θ and ∂g/∂θ, g = |G ∇φ| the image-gradient magnitude.
                     let (mut dphi, mut dg) = (Vec::new(), Vec::new());
                     if with_jacobian {
-                        dphi = vec![0.0; p];
-                        dg = vec![0.0; p];
+                        dphi = vec![0.0; width];
+                        dg = vec![0.0; width];
                         let unit = image_gradient / g;
-                        for j in 0..n {
-                            if w[j] == 0.0 && gw[j] == DVec3::ZERO {
-                                continue;
-                            }
+                        let (row_points, w, gw) = row;
+                        for (&j, (w, gw)) in row_points.iter().zip(w.iter().zip(gw)) {
+                            let c = slot(j) * per_point;
                             for k in 0..per_point {
                                 let a = self.layout.local(k);
-                                let f = factors[j * per_point + k];
-                                dphi[j * per_point + k] = w[j] * l.dphase[a] * f;
-                                let d_gradient = l.dphase_gradient[a] * w[j] + gw[j] * l.dphase[a];
-                                dg[j * per_point + k] = unit
+                                let f = factors[j as usize * per_point + k];
+                                dphi[c + k] = w * l.dphase[a] * f;
+                                let d_gradient = l.dphase_gradient[a] * *w + *gw * l.dphase[a];
+                                dg[c + k] = unit
                                     .dot(DVec2::new(ga.dot(d_gradient), gb.dot(d_gradient)))
                                     * f;
                             }
@@ -442,7 +448,7 @@ impl GeometricProblem<'_> {
                     rows.cost += cost;
                     rows.residuals.push(*r);
                     if with_jacobian {
-                        rows.jacobian.extend(std::iter::repeat_n(0.0, p));
+                        rows.jacobian.extend(std::iter::repeat_n(0.0, width));
                     }
                 }
                 if vertices.len() < 2 {
@@ -461,7 +467,7 @@ impl GeometricProblem<'_> {
                 let (level, level_derivative) = match levels {
                     Levels::Free => {
                         // dc = Σ [u dφ + du (φ − c)] / Σu, du = −2 dg / g³.
-                        let mut dc = vec![0.0; if with_jacobian { p } else { 0 }];
+                        let mut dc = vec![0.0; if with_jacobian { width } else { 0 }];
                         for (v, u) in vertices.iter().zip(&weights) {
                             for (i, d) in dc.iter_mut().enumerate() {
                                 let du = -2.0 * v.3[i] / (v.1 * v.1 * v.1);
@@ -472,7 +478,7 @@ impl GeometricProblem<'_> {
                     }
                     Levels::Crest => (
                         s.crest + (mean - s.crest).round(),
-                        vec![0.0; if with_jacobian { p } else { 0 }],
+                        vec![0.0; if with_jacobian { width } else { 0 }],
                     ),
                 };
                 let scale2 = s.level_scale_px * s.level_scale_px;
@@ -484,7 +490,7 @@ impl GeometricProblem<'_> {
                     rows.residuals.push(root * r);
                     if with_jacobian {
                         // dr = (dφ − dc) / g − (φ − c) dg / g².
-                        rows.jacobian.extend((0..p).map(|i| {
+                        rows.jacobian.extend((0..width).map(|i| {
                             root * ((dphi[i] - level_derivative[i]) / g
                                 - (phi - level) * dg[i] / (g * g))
                         }));
@@ -495,32 +501,41 @@ impl GeometricProblem<'_> {
         }
         if s.prior_weight > 0.0 {
             let root = s.prior_weight.sqrt();
-            let mut rows = Rows::default();
-            for i in 0..p {
+            for i in 0..self.layout.len() {
                 let r = root * (x[i] - self.start[i]);
-                rows.cost += 0.5 * r * r;
-                rows.residuals.push(r);
-                if with_jacobian {
-                    let mut row = vec![0.0; p];
-                    row[i] = root;
-                    rows.jacobian.extend(row);
-                }
+                blocks.push(Rows {
+                    residuals: vec![r],
+                    columns: if with_jacobian { vec![i] } else { Vec::new() },
+                    jacobian: if with_jacobian {
+                        vec![root]
+                    } else {
+                        Vec::new()
+                    },
+                    cost: 0.5 * r * r,
+                });
             }
-            blocks.push(rows);
         }
         blocks
     }
 
-    /// The weighted residuals and Jacobian at `x` (for tests and the uncertainty).
+    /// The weighted residuals and the dense Jacobian at `x` (for tests and small problems).
     pub fn jacobian(&self, x: &DVector<f64>) -> (DVector<f64>, DMatrix<f64>) {
         let blocks = self.rows(x, true);
-        let residuals: Vec<f64> = blocks.iter().flat_map(|b| b.residuals.clone()).collect();
-        let data: Vec<f64> = blocks.iter().flat_map(|b| b.jacobian.clone()).collect();
-        let m = residuals.len();
-        (
-            DVector::from_vec(residuals),
-            DMatrix::from_row_slice(m, self.layout.len(), &data),
-        )
+        let m: usize = blocks.iter().map(|b| b.residuals.len()).sum();
+        let mut r = DVector::zeros(m);
+        let mut j = DMatrix::zeros(m, self.layout.len());
+        let mut row = 0;
+        for b in &blocks {
+            let width = b.columns.len();
+            for (k, value) in b.residuals.iter().enumerate() {
+                r[row] = *value;
+                for (c, &column) in b.columns.iter().enumerate() {
+                    j[(row, column)] = b.jacobian[k * width + c];
+                }
+                row += 1;
+            }
+        }
+        (r, j)
     }
 
     /// The residuals at `x` in plain units, per sample: the angle between the stroke and
@@ -531,19 +546,12 @@ impl GeometricProblem<'_> {
         let set = self.set_at(x);
         let (attributes, _) = point_attributes(&set, &self.layout);
         let obs = self.observations;
-        let n = obs.control_points;
         let directions = obs
             .directions
             .par_iter()
             .enumerate()
             .map(|(i, sample)| {
-                let l = self.evaluate(
-                    &attributes,
-                    sample,
-                    &obs.direction_weights[i * n..(i + 1) * n],
-                    &obs.direction_weight_gradients[i * n..(i + 1) * n],
-                    false,
-                );
+                let l = self.evaluate(&attributes, sample, obs.direction_weights.row(i), false);
                 l.phase?;
                 let d = sample.normal.cross(l.phase_gradient);
                 let m = sample.image_vector(d);
@@ -561,13 +569,7 @@ impl GeometricProblem<'_> {
                 .clone()
                 .filter_map(|i| {
                     let sample = &obs.levels[i];
-                    let l = self.evaluate(
-                        &attributes,
-                        sample,
-                        &obs.level_weights[i * n..(i + 1) * n],
-                        &obs.level_weight_gradients[i * n..(i + 1) * n],
-                        false,
-                    );
+                    let l = self.evaluate(&attributes, sample, obs.level_weights.row(i), false);
                     let g = DVec2::new(
                         sample.image_gradient_rows[0].dot(l.phase_gradient),
                         sample.image_gradient_rows[1].dot(l.phase_gradient),
@@ -610,28 +612,45 @@ impl NormalEquations for GeometricProblem<'_> {
 
     fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, argmin::core::Error> {
         let blocks = self.rows(x, true);
+        let p = self.layout.len();
         let cost: f64 = blocks.iter().map(|b| b.cost).sum();
-        let (r, j) = {
-            let residuals: Vec<f64> = blocks
-                .iter()
-                .flat_map(|b| b.residuals.iter().copied())
-                .collect();
-            let data: Vec<f64> = blocks
-                .iter()
-                .flat_map(|b| b.jacobian.iter().copied())
-                .collect();
-            let m = residuals.len();
-            (
-                DVector::from_vec(residuals),
-                DMatrix::from_row_slice(m, self.layout.len(), &data),
+        // JᵀJ and Jᵀr block by block: each block's `J_Bᵀ J_B` is a small matrix product
+        // over the columns it touches, added into place; threads sum their own copies.
+        let (gradient, hessian) = blocks
+            .par_iter()
+            .fold(
+                || (vec![0.0; p], vec![0.0; p * p]),
+                |(mut g, mut h), b| {
+                    let width = b.columns.len();
+                    for (k, r) in b.residuals.iter().enumerate() {
+                        let row = &b.jacobian[k * width..(k + 1) * width];
+                        for (a, &ca) in b.columns.iter().enumerate() {
+                            let ja = row[a];
+                            if ja == 0.0 {
+                                continue;
+                            }
+                            g[ca] += ja * r;
+                            let target = &mut h[ca * p..(ca + 1) * p];
+                            for (&cb, jb) in b.columns.iter().zip(row) {
+                                target[cb] += ja * jb;
+                            }
+                        }
+                    }
+                    (g, h)
+                },
             )
-        };
-        // Normal equations by matrix multiplication (GEMM), not `tr_mul`'s dot products.
-        let jt = j.transpose();
+            .reduce(
+                || (vec![0.0; p], vec![0.0; p * p]),
+                |(mut g, mut h), (g2, h2)| {
+                    g.iter_mut().zip(&g2).for_each(|(a, b)| *a += b);
+                    h.iter_mut().zip(&h2).for_each(|(a, b)| *a += b);
+                    (g, h)
+                },
+            );
         Ok(Linearisation {
             cost,
-            gradient: &jt * &r,
-            hessian: &jt * &j,
+            gradient: DVector::from_vec(gradient),
+            hessian: DMatrix::from_vec(p, p, hessian),
         })
     }
 }
