@@ -3,8 +3,10 @@
 //!
 //! Each iteration linearises the problem once (cost, gradient `g = Jᵀr` and Gauss–Newton
 //! matrix `H = JᵀJ`, robustly weighted, from [`NormalEquations`]) and solves
-//! `(H + λ D) δ = −g` by Cholesky, with Marquardt's scaling `D = diag(H)` (floored, so a
-//! parameter no residual sees gets no step, rather than a singular system). A step is
+//! `(H + λ D) δ = −g` by Cholesky, or for problems too large to form H by conjugate
+//! gradients on the product `v ↦ JᵀJ v` ([`Curvature::Product`]), with Marquardt's
+//! scaling `D = diag(H)` (floored, so a parameter no residual sees gets no step, rather
+//! than a singular system). A step is
 //! taken when the actual cost reduction is a positive share ρ of the predicted one; λ then
 //! shrinks by `max(⅓, 1 − (2ρ − 1)³)` (Nielsen 1999), otherwise it grows by ν, ν doubling
 //! on each refusal. Directions the residuals cannot see have zero gradient, so they never
@@ -30,14 +32,131 @@ pub trait NormalEquations {
 }
 
 /// A problem linearised at a point.
-#[derive(Debug, Clone, PartialEq)]
 pub struct Linearisation {
     /// Cost.
     pub cost: f64,
     /// `Jᵀ r`.
     pub gradient: DVector<f64>,
     /// `Jᵀ J`.
-    pub hessian: DMatrix<f64>,
+    pub hessian: Curvature,
+}
+
+/// `v ↦ JᵀJ v`.
+pub type ProductFn = Box<dyn Fn(&DVector<f64>) -> DVector<f64> + Send + Sync>;
+
+/// `JᵀJ`, as a matrix or as a product.
+pub enum Curvature {
+    /// The matrix: steps by Cholesky.
+    Dense(DMatrix<f64>),
+    /// `v ↦ JᵀJ v` and the diagonal of `JᵀJ`, for problems too large to form it: steps by
+    /// conjugate gradients preconditioned with the diagonal (matrix-free).
+    Product {
+        /// `diag(JᵀJ)`.
+        diagonal: DVector<f64>,
+        /// `v ↦ JᵀJ v`.
+        apply: ProductFn,
+    },
+}
+
+impl Curvature {
+    /// Diagonal entry `i`.
+    pub fn diagonal(&self, i: usize) -> f64 {
+        match self {
+            Self::Dense(h) => h[(i, i)],
+            Self::Product { diagonal, .. } => diagonal[i],
+        }
+    }
+
+    /// `JᵀJ v`.
+    pub fn apply(&self, v: &DVector<f64>) -> DVector<f64> {
+        match self {
+            Self::Dense(h) => h * v,
+            Self::Product { apply, .. } => apply(v),
+        }
+    }
+
+    /// The matrix, formed if need be (column by column for a product).
+    pub fn to_dense(&self) -> DMatrix<f64> {
+        match self {
+            Self::Dense(h) => h.clone(),
+            Self::Product { diagonal, apply } => {
+                let n = diagonal.len();
+                let mut h = DMatrix::zeros(n, n);
+                for j in 0..n {
+                    let mut e = DVector::zeros(n);
+                    e[j] = 1.0;
+                    h.set_column(j, &apply(&e));
+                }
+                h
+            }
+        }
+    }
+}
+
+/// Relative residual at which conjugate gradients stop: an inexact step, which the trust
+/// region accepts or refuses like any other.
+const CG_TOLERANCE: f64 = 1e-6;
+/// Most conjugate-gradient iterations per step.
+const CG_MAX_ITERATIONS: usize = 300;
+
+/// Solves `(H + diag(shift)) x = b` by conjugate gradients preconditioned with
+/// `diag(H) + shift`, over the unheld entries (`held` stay 0).
+fn conjugate_gradients(
+    h: &Curvature,
+    shift: &[f64],
+    held: &[bool],
+    b: &DVector<f64>,
+) -> DVector<f64> {
+    let n = b.len();
+    let operator = |v: &DVector<f64>| {
+        let mut out = h.apply(v);
+        for i in 0..n {
+            out[i] = if held[i] {
+                0.0
+            } else {
+                out[i] + shift[i] * v[i]
+            };
+        }
+        out
+    };
+    let preconditioner: Vec<f64> = (0..n)
+        .map(|i| {
+            let d = h.diagonal(i) + shift[i];
+            if held[i] || d <= 0.0 { 0.0 } else { 1.0 / d }
+        })
+        .collect();
+    let mut x = DVector::zeros(n);
+    let mut r = b.clone();
+    for i in 0..n {
+        if held[i] {
+            r[i] = 0.0;
+        }
+    }
+    let norm_b = r.norm();
+    if norm_b == 0.0 {
+        return x;
+    }
+    let mut z = DVector::from_iterator(n, (0..n).map(|i| preconditioner[i] * r[i]));
+    let mut p = z.clone();
+    let mut rz = r.dot(&z);
+    for _ in 0..CG_MAX_ITERATIONS {
+        let ap = operator(&p);
+        let pap = p.dot(&ap);
+        if pap <= 0.0 || !pap.is_finite() {
+            break;
+        }
+        let alpha = rz / pap;
+        x += &p * alpha;
+        r -= &ap * alpha;
+        if r.norm() <= CG_TOLERANCE * norm_b {
+            break;
+        }
+        z = DVector::from_iterator(n, (0..n).map(|i| preconditioner[i] * r[i]));
+        let rz_next = r.dot(&z);
+        p = &z + &p * (rz_next / rz);
+        rz = rz_next;
+    }
+    x
 }
 
 /// Why the solver stopped.
@@ -181,20 +300,23 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
             .ok_or_else(|| Error::msg("no parameters in the state"))?;
         let mut lin = problem.problem("linearise", |p| p.linearise(&x))?;
         let n = x.len();
-        let max_diagonal = (0..n).map(|i| lin.hessian[(i, i)]).fold(0.0, f64::max);
+        let max_diagonal = (0..n).map(|i| lin.hessian.diagonal(i)).fold(0.0, f64::max);
         // Parameters the residuals barely see would take steps of their rounding noise
         // divided by nearly nothing: hold them.
-        for i in 0..n {
-            if lin.hessian[(i, i)] <= HOLD_BELOW * max_diagonal {
+        let held: Vec<bool> = (0..n)
+            .map(|i| lin.hessian.diagonal(i) <= HOLD_BELOW * max_diagonal)
+            .collect();
+        for i in (0..n).filter(|&i| held[i]) {
+            if let Curvature::Dense(h) = &mut lin.hessian {
                 for k in 0..n {
-                    lin.hessian[(i, k)] = 0.0;
-                    lin.hessian[(k, i)] = 0.0;
+                    h[(i, k)] = 0.0;
+                    h[(k, i)] = 0.0;
                 }
-                lin.gradient[i] = 0.0;
             }
+            lin.gradient[i] = 0.0;
         }
         let floor = SCALING_FLOOR * max_diagonal.max(f64::MIN_POSITIVE);
-        let scaling: Vec<f64> = (0..n).map(|i| lin.hessian[(i, i)].max(floor)).collect();
+        let scaling: Vec<f64> = (0..n).map(|i| lin.hessian.diagonal(i).max(floor)).collect();
         let scaled_gradient = (0..n)
             .map(|i| {
                 lin.gradient[i].abs() / (scaling[i] * 2.0 * lin.cost).sqrt().max(f64::MIN_POSITIVE)
@@ -205,17 +327,29 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
             return Ok((state.param(x).cost(lin.cost).gradient(lin.gradient), None));
         }
         for _ in 0..MAX_REFUSALS {
-            let mut a = lin.hessian.clone();
-            for (i, d) in scaling.iter().enumerate() {
-                a[(i, i)] += self.lambda * d;
-            }
-            let Some(cholesky) = a.cholesky() else {
-                self.lambda *= self.nu;
-                self.nu *= 2.0;
-                continue;
+            let step = match &lin.hessian {
+                Curvature::Dense(h) => {
+                    let mut a = h.clone();
+                    for (i, d) in scaling.iter().enumerate() {
+                        a[(i, i)] += self.lambda * d;
+                    }
+                    let Some(cholesky) = a.cholesky() else {
+                        self.lambda *= self.nu;
+                        self.nu *= 2.0;
+                        continue;
+                    };
+                    cholesky.solve(&(-&lin.gradient))
+                }
+                product => {
+                    let shift: Vec<f64> = scaling.iter().map(|d| self.lambda * d).collect();
+                    conjugate_gradients(product, &shift, &held, &(-&lin.gradient))
+                }
             };
-            let step = cholesky.solve(&(-&lin.gradient));
-            let predicted = -(lin.gradient.dot(&step) + 0.5 * step.dot(&(&lin.hessian * &step)));
+            let mut curvature = lin.hessian.apply(&step);
+            for i in (0..n).filter(|&i| held[i]) {
+                curvature[i] = 0.0;
+            }
+            let predicted = -(lin.gradient.dot(&step) + 0.5 * step.dot(&curvature));
             let candidate = &x + &step;
             let cost = problem.problem("cost", |p| p.cost(&candidate))?;
             let rho = (lin.cost - cost) / predicted;
@@ -325,9 +459,73 @@ mod tests {
             Ok(Linearisation {
                 cost: 0.5 * r.norm_squared(),
                 gradient: &jt * &r,
-                hessian: &jt * &j,
+                hessian: Curvature::Dense(&jt * &j),
             })
         }
+    }
+
+    /// The same residuals, with `JᵀJ` as a product (conjugate-gradient steps).
+    struct ProductResiduals<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)>(F);
+
+    impl<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)> NormalEquations for ProductResiduals<F> {
+        fn cost(&self, x: &DVector<f64>) -> Result<f64, Error> {
+            Ok(0.5 * (self.0)(x).0.norm_squared())
+        }
+        fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, Error> {
+            let (r, j) = (self.0)(x);
+            let jt = j.transpose();
+            let diagonal =
+                DVector::from_iterator(j.ncols(), j.column_iter().map(|c| c.norm_squared()));
+            Ok(Linearisation {
+                cost: 0.5 * r.norm_squared(),
+                gradient: &jt * &r,
+                hessian: Curvature::Product {
+                    diagonal,
+                    apply: Box::new(move |v| &jt * (&j * v)),
+                },
+            })
+        }
+    }
+
+    #[test]
+    fn conjugate_gradient_steps_reach_the_same_minimum() {
+        let residuals = |x: &DVector<f64>| {
+            (
+                DVector::from_vec(vec![
+                    10.0 * (x[1] - x[0] * x[0]),
+                    1.0 - x[0],
+                    0.5 * (x[2] - 2.0),
+                ]),
+                DMatrix::from_row_slice(
+                    3,
+                    3,
+                    &[-20.0 * x[0], 10.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.5],
+                ),
+            )
+        };
+        let start = DVector::from_vec(vec![-1.2, 1.0, 0.0]);
+        let dense = minimise(
+            Residuals(residuals),
+            start.clone(),
+            LevenbergMarquardt::default(),
+            200,
+        )
+        .unwrap();
+        let product = minimise(
+            ProductResiduals(residuals),
+            start,
+            LevenbergMarquardt::default(),
+            200,
+        )
+        .unwrap();
+        assert!(product.termination.converged());
+        assert!(
+            (&product.x - &dense.x).amax() < 1e-7,
+            "{} vs {}",
+            product.x,
+            dense.x
+        );
+        assert!((product.x[2] - 2.0).abs() < 1e-9);
     }
 
     #[test]

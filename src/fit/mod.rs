@@ -127,6 +127,10 @@ pub struct FitSummary {
     pub observations: ObservationSummary,
     /// Parameters not determined by the observations.
     pub unobservable: Vec<Unobservable>,
+    /// How uncertainties were found: `"covariance"` (the pseudo-inverse of the normal
+    /// matrix) or, above 1 500 geometric parameters, `"diagonal"` (σ/√(JᵀJ)_ii, which
+    /// ignores correlations and so understates them).
+    pub uncertainty: &'static str,
     /// RMS of the colour residuals, linear units (`null` without a colour stage).
     pub colour_rms: Option<f64>,
     /// Where the dataset has a `truth.json`: the fit's errors against the Cramér–Rao bound.
@@ -366,10 +370,32 @@ fn observability(h: &DMatrix<f64>, m: usize, cost: f64) -> (Vec<bool>, Vec<Optio
     (observable, deviation)
 }
 
+/// For problems too large to decompose: a parameter is unobservable when its diagonal of
+/// `JᵀJ` is below [`lm::HOLD_BELOW`] of the largest, and its standard deviation is
+/// `σ / √(JᵀJ)_ii`, which ignores correlations (a lower bound).
+fn diagonal_observability(h: &lm::Curvature, m: usize, cost: f64) -> (Vec<bool>, Vec<Option<f64>>) {
+    let p = match h {
+        lm::Curvature::Dense(h) => h.ncols(),
+        lm::Curvature::Product { diagonal, .. } => diagonal.len(),
+    };
+    let largest = (0..p).map(|i| h.diagonal(i)).fold(0.0, f64::max);
+    let sigma2 = 2.0 * cost / (m as f64 - p as f64).max(1.0);
+    let observable: Vec<bool> = (0..p)
+        .map(|i| h.diagonal(i) > lm::HOLD_BELOW * largest)
+        .collect();
+    let deviation = (0..p)
+        .map(|i| observable[i].then(|| (sigma2 / h.diagonal(i)).sqrt()))
+        .collect();
+    (observable, deviation)
+}
+
 /// [`observability`] of a problem at `x`, from its normal equations there.
 fn observability_at(problem: &GeometricProblem, x: &DVector<f64>) -> (Vec<bool>, Vec<Option<f64>>) {
     match lm::NormalEquations::linearise(problem, x) {
-        Ok(lin) => observability(&lin.hessian, problem.residual_count(x), lin.cost),
+        Ok(lin) => match &lin.hessian {
+            lm::Curvature::Dense(h) => observability(h, problem.residual_count(x), lin.cost),
+            product => diagonal_observability(product, problem.residual_count(x), lin.cost),
+        },
         Err(_) => (vec![false; x.len()], vec![None; x.len()]),
     }
 }
@@ -1082,6 +1108,12 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             },
         },
         unobservable,
+        uncertainty: if Layout::new(&last_problem_fields, points).len() > problem::DENSE_PARAMETERS
+        {
+            "diagonal"
+        } else {
+            "covariance"
+        },
         colour_rms,
         against_truth,
         photos,

@@ -25,7 +25,7 @@ use crate::project::{FitField, Levels, Loss};
 use crate::tcf::ControlSet;
 use crate::texture::{PatternParams, TextureKind};
 
-use super::lm::{Linearisation, NormalEquations};
+use super::lm::{Curvature, Linearisation, NormalEquations};
 use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
 use super::observations::{Observations, Sample};
 use super::weights::Row;
@@ -614,46 +614,113 @@ impl NormalEquations for GeometricProblem<'_> {
         let blocks = self.rows(x, true);
         let p = self.layout.len();
         let cost: f64 = blocks.iter().map(|b| b.cost).sum();
-        // JᵀJ and Jᵀr block by block: each block's `J_Bᵀ J_B` is a small matrix product
-        // over the columns it touches, added into place; threads sum their own copies.
-        let (gradient, hessian) = blocks
+        let gradient = blocks
             .par_iter()
             .fold(
-                || (vec![0.0; p], vec![0.0; p * p]),
-                |(mut g, mut h), b| {
+                || vec![0.0; p],
+                |mut g, b| {
                     let width = b.columns.len();
                     for (k, r) in b.residuals.iter().enumerate() {
+                        let row = &b.jacobian[k * width..(k + 1) * width];
+                        for (&c, j) in b.columns.iter().zip(row) {
+                            g[c] += j * r;
+                        }
+                    }
+                    g
+                },
+            )
+            .reduce(|| vec![0.0; p], add);
+        if p > DENSE_PARAMETERS {
+            // Matrix-free: JᵀJ v = Σ_B J_Bᵀ (J_B v_B), and its diagonal.
+            let diagonal = blocks
+                .par_iter()
+                .fold(
+                    || vec![0.0; p],
+                    |mut d, b| {
+                        let width = b.columns.len();
+                        for k in 0..b.residuals.len() {
+                            let row = &b.jacobian[k * width..(k + 1) * width];
+                            for (&c, j) in b.columns.iter().zip(row) {
+                                d[c] += j * j;
+                            }
+                        }
+                        d
+                    },
+                )
+                .reduce(|| vec![0.0; p], add);
+            let blocks = std::sync::Arc::new(blocks);
+            let apply = move |v: &DVector<f64>| -> DVector<f64> {
+                let out = blocks
+                    .par_iter()
+                    .fold(
+                        || vec![0.0; p],
+                        |mut out, b| {
+                            let width = b.columns.len();
+                            for k in 0..b.residuals.len() {
+                                let row = &b.jacobian[k * width..(k + 1) * width];
+                                let jv: f64 =
+                                    b.columns.iter().zip(row).map(|(&c, j)| j * v[c]).sum();
+                                for (&c, j) in b.columns.iter().zip(row) {
+                                    out[c] += j * jv;
+                                }
+                            }
+                            out
+                        },
+                    )
+                    .reduce(|| vec![0.0; p], add);
+                DVector::from_vec(out)
+            };
+            return Ok(Linearisation {
+                cost,
+                gradient: DVector::from_vec(gradient),
+                hessian: Curvature::Product {
+                    diagonal: DVector::from_vec(diagonal),
+                    apply: Box::new(apply),
+                },
+            });
+        }
+        // JᵀJ block by block: each block's `J_Bᵀ J_B` is a small matrix product over the
+        // columns it touches, added into place; threads sum their own copies.
+        let hessian = blocks
+            .par_iter()
+            .fold(
+                || vec![0.0; p * p],
+                |mut h, b| {
+                    let width = b.columns.len();
+                    for k in 0..b.residuals.len() {
                         let row = &b.jacobian[k * width..(k + 1) * width];
                         for (a, &ca) in b.columns.iter().enumerate() {
                             let ja = row[a];
                             if ja == 0.0 {
                                 continue;
                             }
-                            g[ca] += ja * r;
                             let target = &mut h[ca * p..(ca + 1) * p];
                             for (&cb, jb) in b.columns.iter().zip(row) {
                                 target[cb] += ja * jb;
                             }
                         }
                     }
-                    (g, h)
+                    h
                 },
             )
-            .reduce(
-                || (vec![0.0; p], vec![0.0; p * p]),
-                |(mut g, mut h), (g2, h2)| {
-                    g.iter_mut().zip(&g2).for_each(|(a, b)| *a += b);
-                    h.iter_mut().zip(&h2).for_each(|(a, b)| *a += b);
-                    (g, h)
-                },
-            );
+            .reduce(|| vec![0.0; p * p], add);
         Ok(Linearisation {
             cost,
             gradient: DVector::from_vec(gradient),
-            hessian: DMatrix::from_vec(p, p, hessian),
+            hessian: Curvature::Dense(DMatrix::from_vec(p, p, hessian)),
         })
     }
 }
+
+/// Element-wise sum of two equal-length vectors.
+fn add(mut a: Vec<f64>, b: Vec<f64>) -> Vec<f64> {
+    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+    a
+}
+
+/// Above this many parameters the normal matrix is not formed: steps come from
+/// conjugate gradients on the product `JᵀJ v`.
+pub const DENSE_PARAMETERS: usize = 1500;
 
 #[cfg(test)]
 mod tests {
