@@ -53,6 +53,11 @@ pub enum Curvature {
     Product {
         /// `diag(JᵀJ)`.
         diagonal: DVector<f64>,
+        /// The diagonal blocks of `JᵀJ`, `size × size` each (row-major), for a block-Jacobi
+        /// preconditioner: parameters `[k·size, (k+1)·size)` form block k.
+        blocks: Vec<f64>,
+        /// Block size (1: plain Jacobi).
+        size: usize,
         /// `v ↦ JᵀJ v`.
         apply: ProductFn,
     },
@@ -79,7 +84,9 @@ impl Curvature {
     pub fn to_dense(&self) -> DMatrix<f64> {
         match self {
             Self::Dense(h) => h.clone(),
-            Self::Product { diagonal, apply } => {
+            Self::Product {
+                diagonal, apply, ..
+            } => {
                 let n = diagonal.len();
                 let mut h = DMatrix::zeros(n, n);
                 for j in 0..n {
@@ -99,8 +106,65 @@ const CG_TOLERANCE: f64 = 1e-6;
 /// Most conjugate-gradient iterations per step.
 const CG_MAX_ITERATIONS: usize = 300;
 
-/// Solves `(H + diag(shift)) x = b` by conjugate gradients preconditioned with
-/// `diag(H) + shift`, over the unheld entries (`held` stay 0).
+/// The inverse of the diagonal blocks of `H + diag(shift)` (held parameters set apart).
+struct Preconditioner {
+    size: usize,
+    inverses: Vec<DMatrix<f64>>,
+}
+
+impl Preconditioner {
+    fn new(h: &Curvature, shift: &[f64], held: &[bool]) -> Self {
+        let n = shift.len();
+        let (size, blocks): (usize, Option<&Vec<f64>>) = match h {
+            Curvature::Product { blocks, size, .. }
+                if *size > 0 && n.is_multiple_of(*size) && blocks.len() == n * size =>
+            {
+                (*size, Some(blocks))
+            }
+            _ => (1, None),
+        };
+        let inverses = (0..n / size)
+            .map(|k| {
+                let mut m = DMatrix::from_fn(size, size, |a, b| match blocks {
+                    Some(blocks) => blocks[k * size * size + a * size + b],
+                    None => h.diagonal(k * size + a) * f64::from(u8::from(a == b)),
+                });
+                for a in 0..size {
+                    let i = k * size + a;
+                    if held[i] {
+                        m.row_mut(a).fill(0.0);
+                        m.column_mut(a).fill(0.0);
+                        m[(a, a)] = 1.0;
+                    } else {
+                        m[(a, a)] += shift[i];
+                    }
+                }
+                let fallback = DMatrix::from_fn(size, size, |a, b| {
+                    if a == b && m[(a, a)] > 0.0 {
+                        1.0 / m[(a, a)]
+                    } else {
+                        0.0
+                    }
+                });
+                m.cholesky().map_or(fallback, |c| c.inverse())
+            })
+            .collect();
+        Self { size, inverses }
+    }
+
+    fn apply(&self, r: &DVector<f64>) -> DVector<f64> {
+        let mut z = DVector::zeros(r.len());
+        for (k, inverse) in self.inverses.iter().enumerate() {
+            let range = k * self.size..(k + 1) * self.size;
+            let block = inverse * r.rows(range.start, self.size);
+            z.rows_mut(range.start, self.size).copy_from(&block);
+        }
+        z
+    }
+}
+
+/// Solves `(H + diag(shift)) x = b` by conjugate gradients preconditioned with the
+/// diagonal blocks of `H + diag(shift)`, over the unheld entries (`held` stay 0).
 fn conjugate_gradients(
     h: &Curvature,
     shift: &[f64],
@@ -119,12 +183,7 @@ fn conjugate_gradients(
         }
         out
     };
-    let preconditioner: Vec<f64> = (0..n)
-        .map(|i| {
-            let d = h.diagonal(i) + shift[i];
-            if held[i] || d <= 0.0 { 0.0 } else { 1.0 / d }
-        })
-        .collect();
+    let preconditioner = Preconditioner::new(h, shift, held);
     let mut x = DVector::zeros(n);
     let mut r = b.clone();
     for i in 0..n {
@@ -136,7 +195,7 @@ fn conjugate_gradients(
     if norm_b == 0.0 {
         return x;
     }
-    let mut z = DVector::from_iterator(n, (0..n).map(|i| preconditioner[i] * r[i]));
+    let mut z = preconditioner.apply(&r);
     let mut p = z.clone();
     let mut rz = r.dot(&z);
     for _ in 0..CG_MAX_ITERATIONS {
@@ -151,7 +210,7 @@ fn conjugate_gradients(
         if r.norm() <= CG_TOLERANCE * norm_b {
             break;
         }
-        z = DVector::from_iterator(n, (0..n).map(|i| preconditioner[i] * r[i]));
+        z = preconditioner.apply(&r);
         let rz_next = r.dot(&z);
         p = &z + &p * (rz_next / rz);
         rz = rz_next;
@@ -464,8 +523,9 @@ mod tests {
         }
     }
 
-    /// The same residuals, with `JᵀJ` as a product (conjugate-gradient steps).
-    struct ProductResiduals<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)>(F);
+    /// The same residuals, with `JᵀJ` as a product (conjugate-gradient steps) and its
+    /// diagonal blocks of the given size.
+    struct ProductResiduals<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)>(F, usize);
 
     impl<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)> NormalEquations for ProductResiduals<F> {
         fn cost(&self, x: &DVector<f64>) -> Result<f64, Error> {
@@ -476,11 +536,21 @@ mod tests {
             let jt = j.transpose();
             let diagonal =
                 DVector::from_iterator(j.ncols(), j.column_iter().map(|c| c.norm_squared()));
+            let (n, size) = (j.ncols(), self.1);
+            let h = &jt * &j;
+            let blocks = (0..n / size)
+                .flat_map(|k| {
+                    let h = &h;
+                    (0..size * size).map(move |e| h[(k * size + e / size, k * size + e % size)])
+                })
+                .collect();
             Ok(Linearisation {
                 cost: 0.5 * r.norm_squared(),
                 gradient: &jt * &r,
                 hessian: Curvature::Product {
                     diagonal,
+                    blocks,
+                    size,
                     apply: Box::new(move |v| &jt * (&j * v)),
                 },
             })
@@ -511,21 +581,23 @@ mod tests {
             200,
         )
         .unwrap();
-        let product = minimise(
-            ProductResiduals(residuals),
-            start,
-            LevenbergMarquardt::default(),
-            200,
-        )
-        .unwrap();
-        assert!(product.termination.converged());
-        assert!(
-            (&product.x - &dense.x).amax() < 1e-7,
-            "{} vs {}",
-            product.x,
-            dense.x
-        );
-        assert!((product.x[2] - 2.0).abs() < 1e-9);
+        // Plain Jacobi (blocks of 1) and block Jacobi (one block of 3: the exact inverse).
+        for size in [1, 3] {
+            let product = minimise(
+                ProductResiduals(residuals, size),
+                start.clone(),
+                LevenbergMarquardt::default(),
+                200,
+            )
+            .unwrap();
+            assert!(product.termination.converged());
+            assert!(
+                (&product.x - &dense.x).amax() < 1e-7,
+                "{size}: {}",
+                product.x
+            );
+            assert!((product.x[2] - 2.0).abs() < 1e-9);
+        }
     }
 
     #[test]

@@ -648,6 +648,33 @@ impl NormalEquations for GeometricProblem<'_> {
                     },
                 )
                 .reduce(|| vec![0.0; p], add);
+            // The per-point diagonal blocks, for the preconditioner: a block's columns come
+            // in runs of `per_point`, one run per control point.
+            let size = self.layout.per_point();
+            let point_blocks = blocks
+                .par_iter()
+                .fold(
+                    || vec![0.0; p * size],
+                    |mut m, b| {
+                        let width = b.columns.len();
+                        for k in 0..b.residuals.len() {
+                            let row = &b.jacobian[k * width..(k + 1) * width];
+                            for (run, values) in b.columns.chunks(size).zip(row.chunks(size)) {
+                                let point = run[0] / size;
+                                let target = &mut m[point * size * size..(point + 1) * size * size];
+                                for (&ca, va) in run.iter().zip(values) {
+                                    for (&cc, vc) in run.iter().zip(values) {
+                                        if ca / size == point && cc / size == point {
+                                            target[(ca % size) * size + cc % size] += va * vc;
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                        m
+                    },
+                )
+                .reduce(|| vec![0.0; p * size], add);
             let blocks = std::sync::Arc::new(blocks);
             let apply = move |v: &DVector<f64>| -> DVector<f64> {
                 let out = blocks
@@ -675,6 +702,8 @@ impl NormalEquations for GeometricProblem<'_> {
                 gradient: DVector::from_vec(gradient),
                 hessian: Curvature::Product {
                     diagonal: DVector::from_vec(diagonal),
+                    blocks: point_blocks,
+                    size,
                     apply: Box::new(apply),
                 },
             });
