@@ -19,8 +19,9 @@ use crate::texture::PatternParams;
 /// tcf: the texture control function of Papaioannou, Theoharis and Boehm (1998).
 ///
 /// Control points placed on an object say how a procedural texture (sine, checker, marble,
-/// wood, stripes) behaves there; tcf interpolates them everywhere else and renders the
-/// result on meshes seen by calibrated (COLMAP) cameras.
+/// wood, stripes) behaves there; tcf interpolates them everywhere else, renders the result
+/// on meshes seen by calibrated (COLMAP) cameras, makes synthetic datasets from a known
+/// truth, and fits control points to photographs with vein strokes drawn in labelme.
 #[derive(Debug, Parser)]
 #[command(name = "tcf", version, about, long_about)]
 pub struct Cli {
@@ -69,7 +70,7 @@ pub enum Command {
     /// fields project.json lists under `fit` by Levenberg–Marquardt on the stroke
     /// directions and vein levels, and the colours in closed form from the photographs.
     /// A fit that stops without converging is written all the same, marked so in its
-    /// summary.
+    /// summary; Ctrl-C ends the current iteration and writes the best set so far.
     Fit(fit::FitArgs),
     /// Time tcf's solver on a fixed problem and export it for another solver (benchmark).
     #[command(hide = true)]
