@@ -274,6 +274,10 @@ pub struct Solver {
     /// Weight of the prior pulling every fitted parameter to its start (0: none), per
     /// squared radian, squared log-scale or squared mesh unit.
     pub prior_weight: f64,
+    /// Weight of the prior pulling each control point's parameters towards those of its
+    /// nearest neighbours (0: none), per squared radian, squared log-scale or squared mesh
+    /// unit. It holds points few strokes see; it also resists windings between them.
+    pub smoothness_weight: f64,
     /// Pixel stride of the colour samples.
     pub colour_stride_px: u32,
     /// Control points to place when the dataset has no controls.json.
@@ -296,6 +300,7 @@ impl Default for Solver {
             levels: Levels::Crest,
             max_iterations: 100,
             prior_weight: 0.0,
+            smoothness_weight: 0.0,
             colour_stride_px: 4,
             control_points: 8,
             global_start: true,
@@ -524,6 +529,13 @@ impl Project {
                 "solver.max_view_angle_deg",
                 "an angle in (0, 90) degrees",
                 v.max_view_angle_deg.to_string(),
+            ));
+        }
+        if !(v.smoothness_weight.is_finite() && v.smoothness_weight >= 0.0) {
+            return Err(bad(
+                "solver.smoothness_weight",
+                "a finite number >= 0",
+                v.smoothness_weight.to_string(),
             ));
         }
         if !(v.prior_weight.is_finite() && v.prior_weight >= 0.0) {

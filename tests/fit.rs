@@ -144,8 +144,10 @@ fn the_jacobian_matches_central_differences() {
                 direction_scale: 0.2,
                 level_scale_px: 1.5,
                 prior_weight: 0.0,
+                smoothness_weight: 0.0,
             },
             start: start.clone(),
+            neighbours: Vec::new(),
         };
         let (r, j) = problem.jacobian(&start);
         let h = 1e-6;
@@ -215,8 +217,10 @@ fn residuals_vanish_at_the_truth_on_noise_free_data() {
                 direction_scale: 0.2,
                 level_scale_px: 1.5,
                 prior_weight: 0.0,
+                smoothness_weight: 0.0,
             },
             start: start.clone(),
+            neighbours: Vec::new(),
         };
         let (r, _) = problem.jacobian(&start);
         let mut v: Vec<f64> = r.iter().map(|x| x.abs()).collect();
@@ -564,6 +568,22 @@ fn a_control_point_nothing_sees_is_reported_and_left_alone() {
     );
     let errors = axis_errors(&truth, &nearest);
     assert!(median(&errors[..3]) <= 1.0, "{errors:?}");
+
+    // A smoothness prior ties the unseen point to its neighbours: it moves, and is seen.
+    let (_, smooth, summary) = round_trip(
+        &far,
+        r#"{"fit": ["rotation"], "annotations": {"jitter_px": 0.3, "max_strokes": 40}, "solver": {"smoothness_weight": 1.0}}"#,
+    );
+    let p = &smooth.control_points[3];
+    assert_ne!(p.rotation, [0.0; 3]);
+    let unobservable = summary["unobservable"].as_array().unwrap();
+    assert!(
+        !unobservable
+            .iter()
+            .any(|u| u["control_point"] == 3 && u["field"] == "rotation" && u["component"] != 0),
+        "{unobservable:?}"
+    );
+    assert!(p.rotation.iter().all(|a| a.is_finite()));
 }
 
 #[test]

@@ -76,8 +76,10 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
             direction_scale: 1.0,
             level_scale_px: 1.0,
             prior_weight: 0.0,
+            smoothness_weight: 0.0,
         },
         start: x0.clone(),
+        neighbours: Vec::new(),
     };
     let start_cost = crate::fit::lm::NormalEquations::cost(&problem, &x0)
         .map_err(|e| Error::Failed(e.to_string()))?;

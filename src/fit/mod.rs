@@ -309,6 +309,7 @@ fn geometric_settings(project: &Project, levels: Option<Levels>, crest: f64) -> 
         direction_scale: s.direction_scale,
         level_scale_px: s.level_scale_px,
         prior_weight: s.prior_weight,
+        smoothness_weight: s.smoothness_weight,
     }
 }
 
@@ -576,6 +577,38 @@ fn flip_normals(set: &ControlSet, seen: &[bool]) -> ControlSet {
     flipped
 }
 
+/// Neighbours per control point for the smoothness prior.
+const SMOOTHNESS_NEIGHBOURS: usize = 4;
+
+/// Each control point with its [`SMOOTHNESS_NEIGHBOURS`] nearest others (k-d tree), as
+/// pairs `(a, b)`, `a < b`, each once.
+fn neighbour_pairs(positions: &[[f64; 3]]) -> Vec<(usize, usize)> {
+    let Ok(tree) = kiddo::ImmutableKdTree::<f64, 3>::new_from_slice(positions) else {
+        return Vec::new();
+    };
+    let wanted = (SMOOTHNESS_NEIGHBOURS + 1).min(positions.len());
+    let Some(wanted) = std::num::NonZero::new(wanted) else {
+        return Vec::new();
+    };
+    let mut pairs: Vec<(usize, usize)> = positions
+        .iter()
+        .enumerate()
+        .flat_map(|(a, p)| {
+            tree.query(p)
+                .nearest_n::<kiddo::SquaredEuclidean<f64>>(wanted)
+                .execute()
+                .into_iter()
+                .map(move |r| r.item as usize)
+                .filter(move |&b| b != a)
+                .map(move |b| (a.min(b), a.max(b)))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    pairs.sort_unstable();
+    pairs.dedup();
+    pairs
+}
+
 /// Told of every iteration: the stage, the iteration and the cost.
 pub type FitObserver = std::sync::Arc<dyn Fn(&str, u64, f64) + Send + Sync>;
 
@@ -683,6 +716,13 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     });
     let turbulence_on =
         has(FitField::Turbulence) || set.control_points.iter().any(|p| p.turbulence > 0.0);
+    // Neighbouring control points, for the smoothness prior.
+    let neighbours = neighbour_pairs(
+        &set.control_points
+            .iter()
+            .map(|p| p.position)
+            .collect::<Vec<_>>(),
+    );
     // Coarse to fine in turbulence: the finest octaves change with the slightest turn of a
     // control point, so a far start sees only noise in them. Fit the plain veins first
     // (no octaves), then add octaves.
@@ -708,6 +748,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             turbulence_on: turbulence_on && octaves > 0,
             settings: geometric_settings(project, levels, crest),
             start,
+            neighbours: neighbours.clone(),
         }
     };
     let points = set.control_points.len();

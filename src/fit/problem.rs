@@ -14,6 +14,9 @@
 //! The Jacobian is exact, the image gradient in the denominator and the profiled level
 //! included (robust weights are held, as usual).
 //!
+//! Two priors, each with its weight: closeness of every parameter to its start, and
+//! smoothness, each parameter of a control point against the same of its neighbours.
+//!
 //! Every residual block r is robustly weighted: its cost is `½ σ² ρ(|r|²/σ²)` and its rows
 //! enter the normal equations scaled by `√ρ′`.
 
@@ -204,6 +207,8 @@ pub struct ResidualSettings {
     pub level_scale_px: f64,
     /// Weight of the prior towards the start.
     pub prior_weight: f64,
+    /// Weight of the prior pulling neighbouring control points' parameters together.
+    pub smoothness_weight: f64,
 }
 
 /// The problem of one stage.
@@ -224,6 +229,8 @@ pub struct GeometricProblem<'a> {
     pub settings: ResidualSettings,
     /// The start, for the prior.
     pub start: DVector<f64>,
+    /// Pairs of neighbouring control points, for the smoothness prior.
+    pub neighbours: Vec<(usize, usize)>,
 }
 
 /// Residual blocks of one sample or stroke: residuals, the parameter columns their
@@ -513,6 +520,30 @@ impl GeometricProblem<'_> {
                     },
                     cost: 0.5 * r * r,
                 });
+            }
+        }
+        if s.smoothness_weight > 0.0 {
+            // Every parameter of a point against the same of each neighbour.
+            let root = s.smoothness_weight.sqrt();
+            for &(a, b) in &self.neighbours {
+                for k in 0..per_point {
+                    let (ia, ib) = (a * per_point + k, b * per_point + k);
+                    let r = root * (x[ia] - x[ib]);
+                    blocks.push(Rows {
+                        residuals: vec![r],
+                        columns: if with_jacobian {
+                            vec![ia, ib]
+                        } else {
+                            Vec::new()
+                        },
+                        jacobian: if with_jacobian {
+                            vec![root, -root]
+                        } else {
+                            Vec::new()
+                        },
+                        cost: 0.5 * r * r,
+                    });
+                }
             }
         }
         blocks
