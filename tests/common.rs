@@ -53,3 +53,51 @@ pub fn shared_data() -> Option<std::path::PathBuf> {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real");
     dir.is_dir().then_some(dir)
 }
+
+/// OBJ text of a UV sphere of radius 1 centred at (0, 0, `centre_z`), `nu` × `nv` quads
+/// split into triangles; its vertices are numbered from 1.
+#[allow(dead_code)]
+pub fn uv_sphere_obj(nu: u32, nv: u32, centre_z: f64) -> String {
+    let mut obj = String::new();
+    for j in 0..=nv {
+        for i in 0..nu {
+            let (a, b) = (
+                std::f64::consts::TAU * f64::from(i) / f64::from(nu),
+                std::f64::consts::PI * (f64::from(j) / f64::from(nv) - 0.5),
+            );
+            obj += &format!(
+                "v {} {} {}\n",
+                b.cos() * a.cos(),
+                b.cos() * a.sin(),
+                centre_z + b.sin()
+            );
+        }
+    }
+    for j in 0..nv {
+        for i in 0..nu {
+            let v = |i: u32, j: u32| j * nu + i % nu + 1;
+            obj += &format!(
+                "f {} {} {}\nf {} {} {}\n",
+                v(i, j),
+                v(i + 1, j),
+                v(i + 1, j + 1),
+                v(i, j),
+                v(i + 1, j + 1),
+                v(i, j + 1)
+            );
+        }
+    }
+    obj
+}
+
+/// The COLMAP world-to-camera pose (`R_cw` as a quaternion, `t_cw`) of a camera at
+/// `centre` looking at `target`, world z up.
+#[allow(dead_code)]
+pub fn look_at(centre: DVec3, target: DVec3) -> (glam::DQuat, DVec3) {
+    let forward = (target - centre).normalize();
+    let right = forward.cross(DVec3::Z).normalize();
+    let down = forward.cross(right);
+    let r = glam::DMat3::from_cols(right, down, forward).transpose();
+    let q = glam::DQuat::from_mat3(&r);
+    (q, -(q * centre))
+}

@@ -14,36 +14,7 @@ const TCF: &str = env!("CARGO_BIN_EXE_tcf");
 
 /// A sphere of radius 1 seen by three 320 × 240 cameras; `controls` and `project` as given.
 fn sphere_scene(dir: &Path, controls: &str, project: &str) {
-    let (nu, nv) = (48u32, 24u32);
-    let mut obj = String::new();
-    for j in 0..=nv {
-        for i in 0..nu {
-            let (a, b) = (
-                std::f64::consts::TAU * f64::from(i) / f64::from(nu),
-                std::f64::consts::PI * (f64::from(j) / f64::from(nv) - 0.5),
-            );
-            obj += &format!(
-                "v {} {} {}\n",
-                b.cos() * a.cos(),
-                b.cos() * a.sin(),
-                b.sin()
-            );
-        }
-    }
-    for j in 0..nv {
-        for i in 0..nu {
-            let v = |i: u32, j: u32| j * nu + i % nu + 1;
-            obj += &format!(
-                "f {} {} {}\nf {} {} {}\n",
-                v(i, j),
-                v(i + 1, j),
-                v(i + 1, j + 1),
-                v(i, j),
-                v(i + 1, j + 1),
-                v(i, j + 1)
-            );
-        }
-    }
+    let obj = crate::common::uv_sphere_obj(48, 24, 0.0);
     std::fs::write(dir.join("mesh.obj"), obj).unwrap();
     std::fs::write(
         dir.join("cameras.txt"),
@@ -59,12 +30,7 @@ fn sphere_scene(dir: &Path, controls: &str, project: &str) {
     .iter()
     .enumerate()
     {
-        let forward = (-*centre).normalize();
-        let right = forward.cross(glam::DVec3::Z).normalize();
-        let down = forward.cross(right);
-        let r = glam::DMat3::from_cols(right, down, forward).transpose();
-        let q = glam::DQuat::from_mat3(&r);
-        let t = -(q * *centre);
+        let (q, t) = crate::common::look_at(*centre, glam::DVec3::ZERO);
         images += &format!(
             "{} {} {} {} {} {} {} {} 1 view{i}.png\n\n",
             i + 1,
@@ -98,28 +64,62 @@ fn simulate(scene: &Path, out: &Path) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
-#[test]
-fn the_jacobian_matches_central_differences() {
-    let dir = tempfile::tempdir().unwrap();
-    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
-    let data = dir.path().join("data");
-    simulate(dir.path(), &data);
-    let dataset = Dataset::load(&data).unwrap();
+/// The truth of a simulated dataset and its stroke samples with the truth's exact weights.
+fn truth_and_samples(data: &Path) -> (tcf::tcf::ControlSet, Observations) {
+    let dataset = Dataset::load(data).unwrap();
     let truth = dataset.truth.clone().unwrap();
     let positions: Vec<glam::DVec3> = truth
         .control_points
         .iter()
         .map(|p| glam::DVec3::from_array(p.position))
         .collect();
-    let kernel = Weighting::new(&positions, truth.order, truth.radius, 0);
-    let obs = Observations::new(
-        &dataset,
-        &kernel,
-        &SamplingSettings {
-            spacing_px: 4.0,
-            max_view_angle_deg: 75.0,
+    let weighting = Weighting::new(&positions, truth.order, truth.radius, 0);
+    let settings = SamplingSettings {
+        spacing_px: 4.0,
+        max_view_angle_deg: 75.0,
+    };
+    let obs = Observations::new(&dataset, &weighting, &settings);
+    (truth, obs)
+}
+
+/// The sine problem of `layout` on `obs` from `base`, plain least squares.
+fn sine_problem<'a>(
+    obs: &'a Observations,
+    layout: Layout,
+    base: tcf::tcf::ControlSet,
+    directions: bool,
+    levels: Option<Levels>,
+) -> GeometricProblem<'a> {
+    let start = layout.pack(&base);
+    GeometricProblem {
+        observations: obs,
+        layout,
+        base,
+        kind: tcf::texture::TextureKind::Sine,
+        params: tcf::texture::PatternParams::default(),
+        turbulence_on: false,
+        settings: ResidualSettings {
+            directions,
+            levels,
+            crest: 0.25,
+            loss: Loss::Linear,
+            direction_scale: 0.2,
+            level_scale_px: 1.5,
+            prior_weight: 0.0,
+            smoothness_weight: 0.0,
         },
-    );
+        start,
+        neighbours: Vec::new(),
+    }
+}
+
+#[test]
+fn the_jacobian_matches_central_differences() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (truth, obs) = truth_and_samples(&data);
     assert!(obs.directions.len() > 50, "{}", obs.directions.len());
     for levels in [None, Some(Levels::Crest), Some(Levels::Free)] {
         let layout = Layout::new(&[FitField::Rotation, FitField::Scale, FitField::Offset], 3);
@@ -129,26 +129,7 @@ fn the_jacobian_matches_central_differences() {
             p.scale[0] *= 1.05;
         }
         let start = layout.pack(&base);
-        let problem = GeometricProblem {
-            observations: &obs,
-            layout,
-            base,
-            kind: tcf::texture::TextureKind::Sine,
-            params: tcf::texture::PatternParams::default(),
-            turbulence_on: false,
-            settings: ResidualSettings {
-                directions: levels.is_none(),
-                levels,
-                crest: 0.25,
-                loss: Loss::Linear,
-                direction_scale: 0.2,
-                level_scale_px: 1.5,
-                prior_weight: 0.0,
-                smoothness_weight: 0.0,
-            },
-            start: start.clone(),
-            neighbours: Vec::new(),
-        };
+        let problem = sine_problem(&obs, layout, base, levels.is_none(), levels);
         let (r, j) = problem.jacobian(&start);
         let h = 1e-6;
         let mut worst: f64 = 0.0;
@@ -166,10 +147,7 @@ fn the_jacobian_matches_central_differences() {
                 worst = worst.max((fd - j[(i, k)]).abs() / col);
             }
         }
-        assert!(
-            worst < if levels.is_none() { 1e-5 } else { 0.05 },
-            "{levels:?}: {worst}"
-        );
+        assert!(worst < 1e-5, "{levels:?}: {worst}");
     }
 }
 
@@ -179,22 +157,7 @@ fn residuals_vanish_at_the_truth_on_noise_free_data() {
     sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0}}"#);
     let data = dir.path().join("data");
     simulate(dir.path(), &data);
-    let dataset = Dataset::load(&data).unwrap();
-    let truth = dataset.truth.clone().unwrap();
-    let positions: Vec<glam::DVec3> = truth
-        .control_points
-        .iter()
-        .map(|p| glam::DVec3::from_array(p.position))
-        .collect();
-    let kernel = Weighting::new(&positions, truth.order, truth.radius, 0);
-    let obs = Observations::new(
-        &dataset,
-        &kernel,
-        &SamplingSettings {
-            spacing_px: 4.0,
-            max_view_angle_deg: 75.0,
-        },
-    );
+    let (truth, obs) = truth_and_samples(&data);
     for (directions, levels) in [
         (true, None),
         (false, Some(Levels::Crest)),
@@ -202,26 +165,7 @@ fn residuals_vanish_at_the_truth_on_noise_free_data() {
     ] {
         let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
         let start = layout.pack(&truth);
-        let problem = GeometricProblem {
-            observations: &obs,
-            layout,
-            base: truth.clone(),
-            kind: tcf::texture::TextureKind::Sine,
-            params: tcf::texture::PatternParams::default(),
-            turbulence_on: false,
-            settings: ResidualSettings {
-                directions,
-                levels,
-                crest: 0.25,
-                loss: Loss::Linear,
-                direction_scale: 0.2,
-                level_scale_px: 1.5,
-                prior_weight: 0.0,
-                smoothness_weight: 0.0,
-            },
-            start: start.clone(),
-            neighbours: Vec::new(),
-        };
+        let problem = sine_problem(&obs, layout, truth.clone(), directions, levels);
         let (r, _) = problem.jacobian(&start);
         let mut v: Vec<f64> = r.iter().map(|x| x.abs()).collect();
         v.sort_by(f64::total_cmp);
@@ -431,7 +375,7 @@ fn scales_and_colours_come_back_with_the_veins() {
 fn a_robust_loss_withstands_wrong_strokes_and_least_squares_does_not() {
     let annotations =
         r#""annotations": {"jitter_px": 0.3, "max_strokes": 40, "outlier_fraction": 0.1}"#;
-    let (truth, robust, _) = round_trip(
+    let (truth, robust, summary, record) = round_trip_with_record(
         TURNED,
         &format!(r#"{{"fit": ["rotation", "scale"], {annotations}}}"#),
     );
@@ -460,6 +404,29 @@ fn a_robust_loss_withstands_wrong_strokes_and_least_squares_does_not() {
         plain_axis > 2.0 * robust_axis,
         "{plain_axis}° against {robust_axis}°"
     );
+    // The strokes the fit flags as unexplained are the wrong ones.
+    let (mut flagged, mut outliers, mut wrongly) = (0, 0, 0);
+    let photos = summary["photos"].as_array().unwrap();
+    for (photo, simulated) in photos.iter().zip(record["photos"].as_array().unwrap()) {
+        let kinds = simulated["strokes"].as_array().unwrap();
+        outliers += kinds.iter().filter(|k| *k == "outlier").count();
+        for i in photo["unexplained_strokes"].as_array().unwrap() {
+            if kinds[i.as_u64().unwrap() as usize] == "outlier" {
+                flagged += 1;
+            } else {
+                wrongly += 1;
+            }
+        }
+        assert!(
+            photo["direction_deg"]["median"].as_f64().unwrap() < 10.0,
+            "{photo}"
+        );
+    }
+    assert!(
+        outliers > 0 && 2 * flagged >= outliers,
+        "{flagged} of {outliers} flagged"
+    );
+    assert!(wrongly <= 1, "{wrongly} good strokes flagged");
 }
 
 #[test]

@@ -27,35 +27,7 @@ const SPHERE_TRIANGLES: u32 = 2 * 64 * 32;
 /// obliquely by two 200 × 150 cameras: the sphere hides part of the plane.
 fn occluded_scene(dir: &Path, project: &str, image_extension: &str) {
     let (nu, nv) = (64, 32);
-    let mut obj = String::new();
-    for j in 0..=nv {
-        for i in 0..nu {
-            let (a, b) = (
-                std::f64::consts::TAU * f64::from(i) / f64::from(nu),
-                std::f64::consts::PI * (f64::from(j) / f64::from(nv) - 0.5),
-            );
-            obj += &format!(
-                "v {} {} {}\n",
-                b.cos() * a.cos(),
-                b.cos() * a.sin(),
-                1.3 + b.sin()
-            );
-        }
-    }
-    for j in 0..nv {
-        for i in 0..nu {
-            let v = |i: u32, j: u32| j * nu + i % nu + 1;
-            obj += &format!(
-                "f {} {} {}\nf {} {} {}\n",
-                v(i, j),
-                v(i + 1, j),
-                v(i + 1, j + 1),
-                v(i, j),
-                v(i + 1, j + 1),
-                v(i, j + 1)
-            );
-        }
-    }
+    let mut obj = crate::common::uv_sphere_obj(nu, nv, 1.3);
     let base = (nv + 1) * nu;
     obj += "v -3 -3 0\nv 3 -3 0\nv 3 3 0\nv -3 3 0\n";
     obj += &format!("f {} {} {} {}\n", base + 1, base + 2, base + 3, base + 4);
@@ -94,12 +66,7 @@ fn occluded_scene(dir: &Path, project: &str, image_extension: &str) {
 
 /// The world-to-camera pose of a camera at `centre` looking at (0, 0, 0.6), z up.
 fn look_at(centre: DVec3) -> (glam::DQuat, DVec3) {
-    let forward = (DVec3::new(0.0, 0.0, 0.6) - centre).normalize();
-    let right = forward.cross(DVec3::Z).normalize();
-    let down = forward.cross(right);
-    let r = glam::DMat3::from_cols(right, down, forward).transpose();
-    let q = glam::DQuat::from_mat3(&r);
-    (q, -(q * centre))
+    crate::common::look_at(centre, DVec3::new(0.0, 0.0, 0.6))
 }
 
 fn simulate(scene: &Path, out: &Path, extra: &[&str]) {

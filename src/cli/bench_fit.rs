@@ -20,7 +20,7 @@ use crate::fit::lm::{LevenbergMarquardt, minimise};
 use crate::fit::observations::{Observations, SamplingSettings};
 use crate::fit::problem::{GeometricProblem, Layout, ResidualSettings};
 use crate::fit::weights::Weighting;
-use crate::io::write_atomically;
+use crate::io::write_text;
 use crate::project::{FitField, Loss};
 
 /// Arguments of `tcf bench-fit`.
@@ -135,7 +135,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         "start_cost": start_cost,
     });
     let text = serde_json::to_string(&problem_json).unwrap_or_default();
-    write_atomically(&args.export, |w| w.write_all(text.as_bytes()))?;
+    write_text(&args.export, &text)?;
     println!(
         "{}",
         json!({

@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::fit::dataset::Dataset;
 use crate::fit::lm::Termination;
 use crate::fit::{FitControl, FitOutcome, fit};
-use crate::io::{create_dir, write_atomically};
+use crate::io::{create_dir, write_json, write_text};
 
 /// Arguments of `tcf fit`.
 #[derive(Debug, Args)]
@@ -36,14 +36,8 @@ pub struct FitArgs {
 /// Writes the fitted set and the summary, each whole or not at all.
 pub fn write_outcome(outcome: &FitOutcome, dir: &std::path::Path) -> Result<()> {
     create_dir(dir)?;
-    let controls = outcome.controls.to_json();
-    write_atomically(&dir.join("controls.json"), |w| {
-        w.write_all(controls.as_bytes())
-    })?;
-    let summary = serde_json::to_string_pretty(&outcome.summary).unwrap_or_default() + "\n";
-    write_atomically(&dir.join("summary.json"), |w| {
-        w.write_all(summary.as_bytes())
-    })
+    write_text(&dir.join("controls.json"), &outcome.controls.to_json())?;
+    write_json(&dir.join("summary.json"), &outcome.summary)
 }
 
 /// Runs `tcf fit`.

@@ -122,6 +122,23 @@ impl PatternArgs {
     }
 }
 
+/// A progress bar over every image row the scene's cameras render; `{msg}` shows what
+/// is being rendered.
+fn rows_bar(scene: &crate::render::Scene) -> indicatif::ProgressBar {
+    let rows: u64 = scene
+        .model
+        .images
+        .iter()
+        .filter_map(|i| scene.model.cameras.get(&i.camera_id))
+        .map(|c| u64::from(c.height))
+        .sum();
+    indicatif::ProgressBar::new(rows).with_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} rows, {eta} left")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    )
+}
+
 /// Reads a control set and compiles it.
 fn load_tcf(path: &Path, pattern: &PatternArgs) -> Result<(ControlSet, Tcf)> {
     let params = pattern.validate()?;

@@ -3,11 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::error::Result;
 use crate::io::image::{write_grey_png, write_rgb8_png, write_srgb8};
-use crate::io::{checked_relative, create_dir, write_atomically};
+use crate::io::{checked_relative, create_dir, write_json};
 use crate::render::Scene;
 
 /// Arguments of `tcf render`.
@@ -96,10 +95,7 @@ fn write_auxiliary(path: &Path, b: &crate::render::AuxiliaryBuffers, kinds: &[Au
                 "encoding": "16-bit: 0 = no hit; 1 + round((z - min) / (max - min) * 65534)"
             }
         });
-        let text = serde_json::to_string_pretty(&sidecar).unwrap_or_default() + "\n";
-        write_atomically(&path.with_extension("aux.json"), |out| {
-            out.write_all(text.as_bytes())
-        })?;
+        write_json(&path.with_extension("aux.json"), &sidecar)?;
     }
     if kinds.contains(&Aux::Normals) {
         let rgb: Vec<u8> = b
@@ -141,18 +137,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .map(|i| output_path(&args.output, &i.name))
         .collect::<Result<_>>()?;
     create_dir(&args.output)?;
-    let rows: u64 = scene
-        .model
-        .images
-        .iter()
-        .filter_map(|i| scene.model.cameras.get(&i.camera_id))
-        .map(|c| u64::from(c.height))
-        .sum();
-    let bar = ProgressBar::new(rows).with_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} rows, {eta} left")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    let bar = super::rows_bar(&scene);
     let renderer = scene.renderer();
     for (image, path) in scene.model.images.iter().zip(&outputs) {
         let Some(camera) = scene.model.posed_camera(image) else {

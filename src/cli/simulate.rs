@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::error::Result;
 use crate::render::Scene;
@@ -29,18 +28,8 @@ pub struct SimulateArgs {
 /// Runs `tcf simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let scene = Scene::load(&args.scene, None)?;
-    let rows: u64 = scene
-        .model
-        .images
-        .iter()
-        .filter_map(|i| scene.model.cameras.get(&i.camera_id))
-        .map(|c| u64::from(c.height))
-        .sum();
-    let bar = ProgressBar::new(rows).with_style(
-        ProgressStyle::with_template("simulating [{bar:40}] {pos}/{len} rows, {eta} left")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    let bar = super::rows_bar(&scene);
+    bar.set_message("simulating");
     let record = simulate(&scene, &args.output, args.seed, || bar.inc(1))?;
     bar.finish_and_clear();
     let strokes: usize = record.photos.iter().map(|p| p.strokes.len()).sum();

@@ -18,10 +18,9 @@ use rayon::prelude::*;
 
 use crate::colour::linear_to_srgb;
 use crate::error::Result;
-use crate::geometry::bvh::Ray;
 use crate::io::image::read_photograph;
 use crate::observe::back_project;
-use crate::project::Photos;
+use crate::render::{Effects, light_factor, shadow_offset};
 use crate::tcf::{Scratch, Tcf};
 
 use super::weights::Weighting;
@@ -47,38 +46,10 @@ pub struct ColourSample {
     pub observed: [f64; 3],
 }
 
-/// The shading factor of a surface point under the project's light.
-fn shading_factor(
-    dataset: &Dataset,
-    photos: &Photos,
-    position: DVec3,
-    geometric: DVec3,
-    normal: DVec3,
-    offset: f64,
-) -> f64 {
-    let Some(lambert) = &photos.shading else {
-        return 1.0;
-    };
-    let light = lambert.light_direction();
-    let lit = normal.dot(light) > 0.0
-        && !(photos.shadows
-            && dataset.bvh.any_hit(&Ray {
-                origin: position + geometric * offset,
-                direction: light,
-                t_min: 0.0,
-                t_max: f64::INFINITY,
-            }));
-    if lit {
-        lambert.factor(normal)
-    } else {
-        lambert.ambient
-    }
-}
-
 /// Samples every photograph of the dataset.
 pub fn colour_samples(dataset: &Dataset, stride: u32) -> Result<Vec<ColourSample>> {
-    let (lo, hi) = dataset.mesh.bounds();
-    let offset = 1e-7 * (hi - lo).length().max(1e-300);
+    let offset = shadow_offset(&dataset.mesh);
+    let effects = &Effects::from_photos(&dataset.project.photos);
     let mut out = Vec::new();
     for (index, photo) in dataset.photos.iter().enumerate() {
         let image = read_photograph(&photo.image_path)?;
@@ -119,13 +90,12 @@ pub fn colour_samples(dataset: &Dataset, stride: u32) -> Result<Vec<ColourSample
                         if edge {
                             return None;
                         }
-                        let shading = shading_factor(
-                            dataset,
-                            &dataset.project.photos,
-                            surface.position,
-                            surface.geometric_normal,
-                            surface.shading_normal,
+                        let shading = light_factor(
+                            effects,
+                            &dataset.bvh,
                             offset,
+                            &surface,
+                            surface.shading_normal,
                         );
                         Some(ColourSample {
                             photo: index,

@@ -17,7 +17,7 @@ use serde::Serialize;
 
 use super::weights::{WeightTable, Weighting};
 use crate::geometry::camera::PosedCamera;
-use crate::observe::back_project;
+use crate::observe::{back_project, image_rows};
 
 use super::dataset::Dataset;
 
@@ -151,29 +151,17 @@ fn sample_at(
     if view_cosine < min_cosine {
         return Outcome::Grazing;
     }
-    let Some((_, [jx, jy])) = camera
-        .intrinsics
-        .project_with_jacobian(camera.pose.camera_from_world(surface.position))
-    else {
-        return Outcome::Missed;
-    };
-    let r = camera.pose.camera_from_world_rotation().transpose();
-    let (wx, wy) = (r * jx, r * jy);
-    let t1 = n.any_orthonormal_vector();
-    let t2 = n.cross(t1);
-    let (a, b, c, d) = (wx.dot(t1), wx.dot(t2), wy.dot(t1), wy.dot(t2));
-    let det = a * d - b * c;
-    if !(det.is_finite() && det != 0.0) {
+    let Some((pixel_rows, image_gradient_rows)) = image_rows(camera, surface.position, n) else {
         return Outcome::Grazing;
-    }
+    };
     Outcome::Kept(Sample {
         photo,
         stroke: 0,
         pixel,
         position: surface.position,
         normal: n,
-        pixel_rows: [wx, wy],
-        image_gradient_rows: [(t1 * d - t2 * c) / det, (t2 * a - t1 * b) / det],
+        pixel_rows,
+        image_gradient_rows,
         tangent,
         view_cosine,
     })

@@ -396,13 +396,17 @@ impl GeometricProblem<'_> {
                 if range.len() < 2 {
                     return rows;
                 }
-                // The columns of every point any vertex weighs on.
-                let mut points: Vec<u32> = range
-                    .clone()
-                    .flat_map(|i| obs.level_weights.row(i).0.iter().copied())
-                    .collect();
-                points.sort_unstable();
-                points.dedup();
+                // The columns of every point any vertex weighs on (a cost needs none).
+                let mut points: Vec<u32> = Vec::new();
+                if with_jacobian {
+                    points.extend(
+                        range
+                            .clone()
+                            .flat_map(|i| obs.level_weights.row(i).0.iter().copied()),
+                    );
+                    points.sort_unstable();
+                    points.dedup();
+                }
                 let width = points.len() * per_point;
                 let slot = |j: u32| points.binary_search(&j).unwrap_or(0);
                 if with_jacobian {

@@ -337,12 +337,8 @@ pub fn images_text(model: &Model) -> String {
 
 /// Writes `cameras.txt` and `images.txt` into `dir`, each whole or not at all.
 pub fn write(model: &Model, dir: &Path) -> Result<()> {
-    crate::io::write_atomically(&dir.join("cameras.txt"), |w| {
-        w.write_all(cameras_text(model).as_bytes())
-    })?;
-    crate::io::write_atomically(&dir.join("images.txt"), |w| {
-        w.write_all(images_text(model).as_bytes())
-    })
+    crate::io::write_text(&dir.join("cameras.txt"), &cameras_text(model))?;
+    crate::io::write_text(&dir.join("images.txt"), &images_text(model))
 }
 
 #[cfg(test)]

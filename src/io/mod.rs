@@ -122,6 +122,20 @@ pub fn checked_relative(name: &str, file: &str) -> Result<std::path::PathBuf> {
     Ok(relative.to_path_buf())
 }
 
+/// Writes `text` to `path`, whole or not at all.
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
+    write_atomically(path, |w| w.write_all(text.as_bytes()))
+}
+
+/// Writes `value` as pretty-printed JSON ending in a newline, whole or not at all.
+pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    // Serialising plain numbers, strings and maps cannot fail.
+    write_text(
+        path,
+        &(serde_json::to_string_pretty(value).unwrap_or_default() + "\n"),
+    )
+}
+
 /// Creates a folder (and its parents) for outputs.
 pub fn create_dir(path: &Path) -> Result<()> {
     std::fs::create_dir_all(path).map_err(|source| Error::Write {

@@ -32,11 +32,12 @@ pub fn back_project(
     Some(surface_point(mesh, &ray, bvh.first_hit(&ray)?))
 }
 
-/// The image-space gradient of a world-space gradient `g` at surface point `p` with normal
-/// `n`: how fast the quantity changes per pixel as the pixel slides over the surface
-/// (`gᵀ T (J T)⁻¹`, T a tangent basis, J = ∂pixel/∂world). `None` behind the camera or at
-/// grazing views.
-pub fn image_gradient(camera: &PosedCamera, p: DVec3, n: DVec3, g: DVec3) -> Option<DVec2> {
+/// How pixels and quantities on the surface relate at surface point `p` with normal `n`:
+/// the world gradients of pixel x and y (`∂pixel/∂world`, rows), and the rows G with which
+/// the image-space gradient of a world-space gradient `g` is `(G₀·g, G₁·g)`, per pixel as
+/// the pixel slides over the surface (`G = (J T)⁻ᵀ Tᵀ`, T a tangent basis, J the pixel
+/// rows). `None` behind the camera or at grazing views.
+pub fn image_rows(camera: &PosedCamera, p: DVec3, n: DVec3) -> Option<([DVec3; 2], [DVec3; 2])> {
     let (_, [jx, jy]) = camera
         .intrinsics
         .project_with_jacobian(camera.pose.camera_from_world(p))?;
@@ -53,8 +54,14 @@ pub fn image_gradient(camera: &PosedCamera, p: DVec3, n: DVec3, g: DVec3) -> Opt
         return None;
     }
     // gᵀ T M⁻¹, with M⁻¹ = [d −b; −c a] / det.
-    let (g1, g2) = (g.dot(t1), g.dot(t2));
-    Some(DVec2::new(g1 * d - g2 * c, -g1 * b + g2 * a) / det)
+    Some(([wx, wy], [(t1 * d - t2 * c) / det, (t2 * a - t1 * b) / det]))
+}
+
+/// The image-space gradient of a world-space gradient `g` at surface point `p` with normal
+/// `n` (see [`image_rows`]); `None` behind the camera or at grazing views.
+pub fn image_gradient(camera: &PosedCamera, p: DVec3, n: DVec3, g: DVec3) -> Option<DVec2> {
+    let (_, [g0, g1]) = image_rows(camera, p, n)?;
+    Some(DVec2::new(g0.dot(g), g1.dot(g)))
 }
 
 /// Moves `pixel` onto the vein crest `φ ≡ crest (mod 1)` nearest in phase, by Newton steps

@@ -123,21 +123,56 @@ pub struct AuxiliaryBuffers {
 /// rounding (1e-16) and far below any feature a photograph resolves.
 const SHADOW_OFFSET_RELATIVE: f64 = 1e-7;
 
+/// The offset of shadow-ray origins along the normal for `mesh`, mesh units.
+pub fn shadow_offset(mesh: &Mesh) -> f64 {
+    let (lo, hi) = mesh.bounds();
+    // The box diagonal, but never below rounding of the coordinates themselves.
+    let size = (hi - lo)
+        .length()
+        .max(lo.abs().max(hi.abs()).max_element() * 1e-9);
+    SHADOW_OFFSET_RELATIVE * size
+}
+
+/// The effects' light factor at a surface point seen with shading normal `normal`: 1
+/// without shading, else Lambert's, the ambient term alone where the point faces away
+/// from the light or (with shadows) the light is blocked in `bvh`; shadow rays start
+/// `offset` off the surface.
+pub fn light_factor(
+    effects: &Effects,
+    bvh: &Bvh,
+    offset: f64,
+    surface: &SurfacePoint,
+    normal: DVec3,
+) -> f64 {
+    let Some(lambert) = &effects.shading else {
+        return 1.0;
+    };
+    let light = lambert.light_direction();
+    let lit = normal.dot(light) > 0.0
+        && !(effects.shadows
+            && bvh.any_hit(&Ray {
+                origin: surface.position + surface.geometric_normal * offset,
+                direction: light,
+                t_min: 0.0,
+                t_max: f64::INFINITY,
+            }));
+    if lit {
+        lambert.factor(normal)
+    } else {
+        lambert.ambient
+    }
+}
+
 impl<'a> Renderer<'a> {
     /// A renderer of `mesh` (with its hierarchy `bvh`) textured by `tcf`, with the shadow
     /// offset derived from the mesh's size.
     pub fn new(mesh: &'a Mesh, bvh: &'a Bvh, tcf: &'a Tcf, effects: &'a Effects) -> Self {
-        let (lo, hi) = mesh.bounds();
-        // The box diagonal, but never below rounding of the coordinates themselves.
-        let size = (hi - lo)
-            .length()
-            .max(lo.abs().max(hi.abs()).max_element() * 1e-9);
         Self {
             mesh,
             bvh,
             tcf,
             effects,
-            shadow_offset: SHADOW_OFFSET_RELATIVE * size,
+            shadow_offset: shadow_offset(mesh),
         }
     }
 }
@@ -204,23 +239,10 @@ impl Renderer<'_> {
                 surface.shading_normal,
             )
         };
-        let Some(lambert) = &self.effects.shading else {
+        if self.effects.shading.is_none() {
             return colour;
-        };
-        let light = lambert.light_direction();
-        let lit = normal.dot(light) > 0.0
-            && !(self.effects.shadows
-                && self.bvh.any_hit(&Ray {
-                    origin: surface.position + surface.geometric_normal * self.shadow_offset,
-                    direction: light,
-                    t_min: 0.0,
-                    t_max: f64::INFINITY,
-                }));
-        let factor = if lit {
-            lambert.factor(normal)
-        } else {
-            lambert.ambient
-        };
+        }
+        let factor = light_factor(self.effects, self.bvh, self.shadow_offset, &surface, normal);
         colour.map(|c| c * factor)
     }
 

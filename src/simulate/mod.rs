@@ -32,7 +32,7 @@ use serde::Serialize;
 
 use crate::error::{InputError, Result};
 use crate::io::image::write_srgb8;
-use crate::io::{colmap, labelme, write_atomically};
+use crate::io::{colmap, labelme, write_atomically, write_json, write_text};
 use crate::project::{FitField, Project};
 use crate::render::Scene;
 use crate::render::scene::find_mesh;
@@ -148,11 +148,6 @@ pub fn annotation_paths(name: &str) -> (PathBuf, String) {
     (relative, image_path)
 }
 
-/// Writes text whole or not at all.
-fn write_text(path: &Path, text: &str) -> Result<()> {
-    write_atomically(path, |w| w.write_all(text.as_bytes()))
-}
-
 /// Writes the dataset of `scene` under `seed` into `out` (created if needed; must not be
 /// the scene folder). `on_row` is called once per rendered row.
 pub fn simulate(
@@ -210,8 +205,7 @@ pub fn simulate(
     colmap::write(&scene.model, out)?;
     write_text(&out.join("truth.json"), &scene.controls.to_json())?;
     write_text(&out.join("controls.json"), &start.to_json())?;
-    let project_text = serde_json::to_string_pretty(project).unwrap_or_default() + "\n";
-    write_text(&out.join("project.json"), &project_text)?;
+    write_json(&out.join("project.json"), project)?;
 
     let renderer = scene.renderer();
     let effects = CameraEffects::from_photos(&project.photos);
@@ -269,8 +263,7 @@ pub fn simulate(
         crest_level: crest,
         photos,
     };
-    let record_text = serde_json::to_string_pretty(&record).unwrap_or_default() + "\n";
-    write_text(&out.join("simulation.json"), &record_text)?;
+    write_json(&out.join("simulation.json"), &record)?;
     Ok(record)
 }
 
