@@ -60,6 +60,33 @@ pub fn srgb8_to_linear(encoded: u8) -> f64 {
     srgb_to_linear(f64::from(encoded) / 255.0)
 }
 
+/// CIELAB (D65 white, CIE 1976) of a linear sRGB colour: L* in [0, 100].
+pub fn linear_to_lab(linear: Rgb) -> [f64; 3] {
+    let [r, g, b] = linear.map(|c| c.clamp(0.0, 1.0));
+    // IEC 61966-2-1 primaries, relative to the D65 white (Xn, Yn, Zn).
+    let x = (0.4124 * r + 0.3576 * g + 0.1805 * b) / 0.95047;
+    let y = 0.2126 * r + 0.7152 * g + 0.0722 * b;
+    let z = (0.0193 * r + 0.1192 * g + 0.9505 * b) / 1.08883;
+    // The cube root with CIE's linear segment below (6/29)³, so dark colours stay finite
+    // in slope.
+    let f = |t: f64| {
+        if t > 216.0 / 24389.0 {
+            t.cbrt()
+        } else {
+            t * (841.0 / 108.0) + 4.0 / 29.0
+        }
+    };
+    let (fx, fy, fz) = (f(x), f(y), f(z));
+    [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
+}
+
+/// The CIE76 colour difference ΔE*ab between two linear colours: 1 is about the smallest
+/// difference a person sees side by side.
+pub fn delta_e(a_linear: Rgb, b_linear: Rgb) -> f64 {
+    let (a, b) = (linear_to_lab(a_linear), linear_to_lab(b_linear));
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
 /// Parses `"#rrggbb"` (case-insensitive) into an sRGB-encoded triple in [0, 1].
 pub fn parse_hex(text: &str) -> Option<Rgb> {
     let hex = text.strip_prefix('#')?;
@@ -98,6 +125,19 @@ pub fn deserialize_colour<'de, D: serde::Deserializer<'de>>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lab_of_white_black_and_a_primary() {
+        let white = linear_to_lab([1.0; 3]);
+        assert!((white[0] - 100.0).abs() < 1e-3 && white[1].abs() < 0.02 && white[2].abs() < 0.02);
+        assert_eq!(linear_to_lab([0.0; 3]), [0.0, 0.0, 0.0]);
+        // sRGB red: L* 53.24, a* 80.09, b* 67.20 (published values to 0.1).
+        let red = linear_to_lab([1.0, 0.0, 0.0]);
+        assert!((red[0] - 53.24).abs() < 0.1 && (red[1] - 80.09).abs() < 0.1);
+        assert!((red[2] - 67.20).abs() < 0.1);
+        assert!((delta_e([1.0; 3], [0.0; 3]) - 100.0).abs() < 1e-3);
+        assert_eq!(delta_e([0.3, 0.2, 0.1], [0.3, 0.2, 0.1]), 0.0);
+    }
 
     #[test]
     fn transfer_functions_invert_each_other() {

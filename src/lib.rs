@@ -56,5 +56,6 @@ pub mod render;
 pub mod simulate;
 pub mod tcf;
 pub mod texture;
+pub mod verify;
 
 pub use error::{Error, InputError, Result};

@@ -101,3 +101,55 @@ pub fn look_at(centre: DVec3, target: DVec3) -> (glam::DQuat, DVec3) {
     let q = glam::DQuat::from_mat3(&r);
     (q, -(q * centre))
 }
+
+/// A sphere of radius 1 seen by three 320 × 240 cameras; `controls` and `project` as given.
+pub fn sphere_scene(dir: &std::path::Path, controls: &str, project: &str) {
+    let obj = uv_sphere_obj(48, 24, 0.0);
+    std::fs::write(dir.join("mesh.obj"), obj).unwrap();
+    std::fs::write(
+        dir.join("cameras.txt"),
+        "1 PINHOLE 320 240 300 300 160 120\n",
+    )
+    .unwrap();
+    let mut images = String::new();
+    for (i, centre) in [
+        glam::DVec3::new(0.0, -4.0, 0.8),
+        glam::DVec3::new(3.5, 1.5, 1.0),
+        glam::DVec3::new(-3.0, 2.0, -1.5),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let (q, t) = look_at(*centre, glam::DVec3::ZERO);
+        images += &format!(
+            "{} {} {} {} {} {} {} {} 1 view{i}.png\n\n",
+            i + 1,
+            q.w,
+            q.x,
+            q.y,
+            q.z,
+            t.x,
+            t.y,
+            t.z
+        );
+    }
+    std::fs::write(dir.join("images.txt"), images).unwrap();
+    std::fs::write(dir.join("controls.json"), controls).unwrap();
+    std::fs::write(dir.join("project.json"), project).unwrap();
+}
+
+pub const SINE: &str = r#"{"order": 2, "control_points": [
+  {"position": [1, 0, 0], "texture": "sine", "rotation": [0, 30, 20], "scale": [0.4, 1, 1], "colour1": [0.9, 0.88, 0.85], "colour2": [0.25, 0.25, 0.3]},
+  {"position": [-0.5, 0.87, 0], "texture": "sine", "rotation": [0, -40, 110], "scale": [0.35, 1, 1], "colour1": [0.85, 0.85, 0.8], "colour2": [0.2, 0.22, 0.2]},
+  {"position": [-0.5, -0.87, 0.2], "texture": "sine", "rotation": [0, 10, -60], "scale": [0.45, 1, 1], "colour1": [0.8, 0.82, 0.85], "colour2": [0.3, 0.2, 0.2]}]}"#;
+
+pub fn simulate(scene: &std::path::Path, out: &std::path::Path) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_tcf"))
+        .arg("simulate")
+        .arg(scene)
+        .arg("-o")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -4,6 +4,7 @@
 use std::path::Path;
 use std::process::Command;
 
+use crate::common::{SINE, simulate, sphere_scene};
 use tcf::fit::dataset::Dataset;
 use tcf::fit::observations::{Observations, SamplingSettings};
 use tcf::fit::problem::{GeometricProblem, Layout, ResidualSettings};
@@ -11,58 +12,6 @@ use tcf::fit::weights::Weighting;
 use tcf::project::{FitField, Levels, Loss};
 
 const TCF: &str = env!("CARGO_BIN_EXE_tcf");
-
-/// A sphere of radius 1 seen by three 320 × 240 cameras; `controls` and `project` as given.
-fn sphere_scene(dir: &Path, controls: &str, project: &str) {
-    let obj = crate::common::uv_sphere_obj(48, 24, 0.0);
-    std::fs::write(dir.join("mesh.obj"), obj).unwrap();
-    std::fs::write(
-        dir.join("cameras.txt"),
-        "1 PINHOLE 320 240 300 300 160 120\n",
-    )
-    .unwrap();
-    let mut images = String::new();
-    for (i, centre) in [
-        glam::DVec3::new(0.0, -4.0, 0.8),
-        glam::DVec3::new(3.5, 1.5, 1.0),
-        glam::DVec3::new(-3.0, 2.0, -1.5),
-    ]
-    .iter()
-    .enumerate()
-    {
-        let (q, t) = crate::common::look_at(*centre, glam::DVec3::ZERO);
-        images += &format!(
-            "{} {} {} {} {} {} {} {} 1 view{i}.png\n\n",
-            i + 1,
-            q.w,
-            q.x,
-            q.y,
-            q.z,
-            t.x,
-            t.y,
-            t.z
-        );
-    }
-    std::fs::write(dir.join("images.txt"), images).unwrap();
-    std::fs::write(dir.join("controls.json"), controls).unwrap();
-    std::fs::write(dir.join("project.json"), project).unwrap();
-}
-
-const SINE: &str = r#"{"order": 2, "control_points": [
-  {"position": [1, 0, 0], "texture": "sine", "rotation": [0, 30, 20], "scale": [0.4, 1, 1], "colour1": [0.9, 0.88, 0.85], "colour2": [0.25, 0.25, 0.3]},
-  {"position": [-0.5, 0.87, 0], "texture": "sine", "rotation": [0, -40, 110], "scale": [0.35, 1, 1], "colour1": [0.85, 0.85, 0.8], "colour2": [0.2, 0.22, 0.2]},
-  {"position": [-0.5, -0.87, 0.2], "texture": "sine", "rotation": [0, 10, -60], "scale": [0.45, 1, 1], "colour1": [0.8, 0.82, 0.85], "colour2": [0.3, 0.2, 0.2]}]}"#;
-
-fn simulate(scene: &Path, out: &Path) {
-    let o = Command::new(TCF)
-        .arg("simulate")
-        .arg(scene)
-        .arg("-o")
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
 
 /// The truth of a simulated dataset and its stroke samples with the truth's exact weights.
 fn truth_and_samples(data: &Path) -> (tcf::tcf::ControlSet, Observations) {

@@ -13,3 +13,4 @@ mod real_meshes;
 mod reference;
 mod render;
 mod simulate;
+mod verify;

@@ -1,6 +1,6 @@
 //! `tcf fit`: a control set fitted to a dataset folder.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,20 +34,25 @@ pub struct FitArgs {
 }
 
 /// Writes the fitted set and the summary, each whole or not at all.
-pub fn write_outcome(outcome: &FitOutcome, dir: &std::path::Path) -> Result<()> {
+pub fn write_outcome(outcome: &FitOutcome, dir: &Path) -> Result<()> {
     create_dir(dir)?;
     write_text(&dir.join("controls.json"), &outcome.controls.to_json())?;
     write_json(&dir.join("summary.json"), &outcome.summary)
 }
 
-/// Runs `tcf fit`.
-pub fn run(args: &FitArgs) -> Result<()> {
-    let dataset = Dataset::load(&args.dataset)?;
-    if !args.quiet {
+/// Fits `dataset` (read from `path`) with a spinner and Ctrl-C handling, writes the result
+/// to `output` and reports it on the terminal unless `quiet`.
+pub fn fit_and_write(
+    dataset: &Dataset,
+    path: &Path,
+    output: &Path,
+    quiet: bool,
+) -> Result<FitOutcome> {
+    if !quiet {
         eprintln!(
             "fitting {} photographs of {}",
             dataset.photos.len(),
-            args.dataset.display()
+            path.display()
         );
     }
     // Ctrl-C or a termination signal ends the current iteration and writes the best set
@@ -55,7 +60,7 @@ pub fn run(args: &FitArgs) -> Result<()> {
     let interrupt = Arc::new(AtomicBool::new(false));
     let flag = interrupt.clone();
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
-    let bar = if args.quiet {
+    let bar = if quiet {
         ProgressBar::hidden()
     } else {
         ProgressBar::new_spinner().with_style(
@@ -71,11 +76,11 @@ pub fn run(args: &FitArgs) -> Result<()> {
             spinner.tick();
         })),
     };
-    let outcome = fit(&dataset, &control)?;
+    let outcome = fit(dataset, &control)?;
     bar.finish_and_clear();
-    write_outcome(&outcome, &args.output)?;
+    write_outcome(&outcome, output)?;
     let s = &outcome.summary;
-    if !args.quiet {
+    if !quiet {
         for stage in &s.stages {
             eprintln!(
                 "  {:<11} {:>4} parameters {:>4} iterations  cost {:.4e} -> {:.4e}  {:.2} s{}",
@@ -93,7 +98,7 @@ pub fn run(args: &FitArgs) -> Result<()> {
         }
         eprintln!(
             "wrote {} ({} unobservable parameters, {})",
-            args.output.join("controls.json").display(),
+            output.join("controls.json").display(),
             s.unobservable.len(),
             if s.converged {
                 "converged"
@@ -105,10 +110,17 @@ pub fn run(args: &FitArgs) -> Result<()> {
     if s.termination == Some(Termination::Interrupted) {
         return Err(Error::Failed(format!(
             "interrupted: wrote the best set so far to {}, marked so",
-            args.output.join("controls.json").display()
+            output.join("controls.json").display()
         )));
     }
-    if args.strict && !s.converged {
+    Ok(outcome)
+}
+
+/// Runs `tcf fit`.
+pub fn run(args: &FitArgs) -> Result<()> {
+    let dataset = Dataset::load(&args.dataset)?;
+    let outcome = fit_and_write(&dataset, &args.dataset, &args.output, args.quiet)?;
+    if args.strict && !outcome.summary.converged {
         return Err(Error::Failed(
             "the fit stopped without converging (--strict)".into(),
         ));

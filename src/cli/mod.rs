@@ -5,8 +5,10 @@ mod bench_fit;
 mod eval;
 mod fit;
 mod render;
+mod run;
 mod simulate;
 mod slice;
+mod verify;
 
 use std::path::Path;
 
@@ -72,6 +74,23 @@ pub enum Command {
     /// A fit that stops without converging is written all the same, marked so in its
     /// summary; Ctrl-C ends the current iteration and writes the best set so far.
     Fit(fit::FitArgs),
+    /// Render a control set from every camera of a dataset and compare it with the
+    /// photographs and strokes; write DIR/report.html and DIR/metrics.json.
+    ///
+    /// Each camera renders the set with the effects project.json lists under `photos`
+    /// (sensor noise left out) to DIR/renders/<image stem>.png; the render is compared
+    /// with the photograph on the object (CIE76 ΔE mean and 95th percentile, PSNR, SSIM),
+    /// every stroke sample with the set's vein direction, and, where the dataset has a
+    /// truth.json, every control point with the truth. report.html is one file with
+    /// everything embedded; metrics.json holds every figure it shows.
+    Verify(verify::VerifyArgs),
+    /// Fit, then verify: the main job. Writes DIR/controls.json, DIR/summary.json,
+    /// DIR/report.html, DIR/metrics.json and DIR/renders/.
+    ///
+    /// The same as `tcf fit DATASET -o DIR` followed by
+    /// `tcf verify DATASET --controls DIR/controls.json -o DIR`. Open DIR/report.html in
+    /// a browser to see the result.
+    Run(run::RunArgs),
     /// Time tcf's solver on a fixed problem and export it for another solver (benchmark).
     #[command(hide = true)]
     BenchFit(bench_fit::BenchFitArgs),
@@ -122,16 +141,19 @@ impl PatternArgs {
     }
 }
 
-/// A progress bar over every image row the scene's cameras render; `{msg}` shows what
-/// is being rendered.
-fn rows_bar(scene: &crate::render::Scene) -> indicatif::ProgressBar {
-    let rows: u64 = scene
+/// The image rows every camera of a scene renders.
+fn scene_rows(scene: &crate::render::Scene) -> u64 {
+    scene
         .model
         .images
         .iter()
         .filter_map(|i| scene.model.cameras.get(&i.camera_id))
         .map(|c| u64::from(c.height))
-        .sum();
+        .sum()
+}
+
+/// A progress bar over `rows` image rows; `{msg}` shows what is being rendered.
+fn rows_bar(rows: u64) -> indicatif::ProgressBar {
     indicatif::ProgressBar::new(rows).with_style(
         indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} rows, {eta} left")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
@@ -155,6 +177,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Render(args) => render::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Fit(args) => fit::run(&args),
+        Command::Verify(args) => verify::run(&args),
+        Command::Run(args) => run::run(&args),
         Command::BenchFit(args) => bench_fit::run(&args),
     }
 }

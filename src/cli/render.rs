@@ -137,7 +137,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .map(|i| output_path(&args.output, &i.name))
         .collect::<Result<_>>()?;
     create_dir(&args.output)?;
-    let bar = super::rows_bar(&scene);
+    let bar = super::rows_bar(super::scene_rows(&scene));
     let renderer = scene.renderer();
     for (image, path) in scene.model.images.iter().zip(&outputs) {
         let Some(camera) = scene.model.posed_camera(image) else {

@@ -28,7 +28,7 @@ pub struct SimulateArgs {
 /// Runs `tcf simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let scene = Scene::load(&args.scene, None)?;
-    let bar = super::rows_bar(&scene);
+    let bar = super::rows_bar(super::scene_rows(&scene));
     bar.set_message("simulating");
     let record = simulate(&scene, &args.output, args.seed, || bar.inc(1))?;
     bar.finish_and_clear();

@@ -18,7 +18,6 @@ use rayon::prelude::*;
 
 use crate::colour::linear_to_srgb;
 use crate::error::Result;
-use crate::io::image::read_photograph;
 use crate::observe::back_project;
 use crate::render::{Effects, light_factor, shadow_offset};
 use crate::tcf::{Scratch, Tcf};
@@ -52,19 +51,8 @@ pub fn colour_samples(dataset: &Dataset, stride: u32) -> Result<Vec<ColourSample
     let effects = &Effects::from_photos(&dataset.project.photos);
     let mut out = Vec::new();
     for (index, photo) in dataset.photos.iter().enumerate() {
-        let image = read_photograph(&photo.image_path)?;
+        let image = photo.read_image()?;
         let camera = &photo.camera;
-        if (image.width, image.height) != (camera.intrinsics.width, camera.intrinsics.height) {
-            return Err(crate::error::InputError::new(
-                &photo.image_path,
-                "image size",
-                format!(
-                    "expected {} × {} as in cameras.txt, found {} × {}",
-                    camera.intrinsics.width, camera.intrinsics.height, image.width, image.height
-                ),
-            )
-            .into());
-        }
         let rows: Vec<u32> = (0..image.height).step_by(stride as usize).collect();
         let samples: Vec<ColourSample> = rows
             .par_iter()

@@ -10,6 +10,7 @@ use crate::error::{InputError, Result};
 use crate::geometry::bvh::Bvh;
 use crate::geometry::camera::PosedCamera;
 use crate::geometry::mesh::Mesh;
+use crate::io::image::{Photograph, read_photograph};
 use crate::io::{colmap, labelme, read_mesh};
 use crate::project::Project;
 use crate::render::scene::find_mesh;
@@ -33,6 +34,24 @@ pub struct Photo {
 }
 
 impl Photo {
+    /// Reads the photograph, checking its size against its camera.
+    pub fn read_image(&self) -> Result<Photograph> {
+        let image = read_photograph(&self.image_path)?;
+        let (w, h) = (self.camera.intrinsics.width, self.camera.intrinsics.height);
+        if (image.width, image.height) != (w, h) {
+            return Err(InputError::new(
+                &self.image_path,
+                "image size",
+                format!(
+                    "expected {w} × {h} as in cameras.txt, found {} × {}",
+                    image.width, image.height
+                ),
+            )
+            .into());
+        }
+        Ok(image)
+    }
+
     /// Whether `pixel` lies inside the object outline (everywhere when no mask is drawn).
     pub fn in_mask(&self, pixel: DVec2) -> bool {
         self.masks.is_empty() || self.masks.iter().any(|m| inside_polygon(m, pixel))

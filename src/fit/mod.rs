@@ -46,7 +46,7 @@ use problem::{GeometricProblem, Layout, ResidualSettings};
 pub const SUMMARY_VERSION: u32 = 1;
 
 /// One stage of the fit.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct StageSummary {
     /// What it fitted.
     pub name: String,
@@ -69,7 +69,7 @@ pub struct StageSummary {
 }
 
 /// A parameter the observations do not determine.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct Unobservable {
     /// Control-point index.
     pub control_point: usize,
@@ -174,7 +174,7 @@ pub struct ParameterError {
 }
 
 /// Median and 95th percentile of a set of values (`null` when empty).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Spread {
     /// Values.
     pub count: usize,
@@ -185,7 +185,8 @@ pub struct Spread {
 }
 
 impl Spread {
-    fn of(values: &[f64]) -> Self {
+    /// The spread of the finite values.
+    pub fn of(values: &[f64]) -> Self {
         let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
         v.sort_by(f64::total_cmp);
         let at = |q: f64| {
@@ -609,6 +610,134 @@ fn neighbour_pairs(positions: &[[f64; 3]]) -> Vec<(usize, usize)> {
     pairs
 }
 
+/// The residuals per photograph: for each, the spread of its samples' direction angles
+/// (degrees) and level distances (pixels), and the strokes the set does not explain:
+/// those whose median direction error and median level distance are both beyond where
+/// the robust loss gives a residual a fifth of a good one's weight (two scales). Both,
+/// because either alone misjudges good strokes: on turbulent marble a stroke drawn
+/// through its vertices cannot follow the finest wiggles of the vein's direction, and a
+/// stroke along the right vein direction may sit between veins when the scale is off.
+pub fn photo_residuals(
+    dataset: &Dataset,
+    observations: &Observations,
+    directions: &[Option<f64>],
+    levels: &[Option<f64>],
+    solver: &crate::project::Solver,
+) -> Vec<PhotoResiduals> {
+    let limit = unexplained_limit_deg(solver.direction_scale);
+    let level_limit = 2.0 * solver.level_scale_px;
+    dataset
+        .photos
+        .iter()
+        .enumerate()
+        .map(|(index, photo)| {
+            let strokes: Vec<&observations::StrokeSamples> = observations
+                .strokes
+                .iter()
+                .filter(|s| s.photo == index)
+                .collect();
+            let angles: Vec<f64> = strokes
+                .iter()
+                .flat_map(|s| s.directions.clone().filter_map(|i| directions[i]))
+                .collect();
+            let distances: Vec<f64> = strokes
+                .iter()
+                .flat_map(|s| s.levels.clone().filter_map(|i| levels[i]))
+                .collect();
+            let unexplained = strokes
+                .iter()
+                .filter(|s| {
+                    let a: Vec<f64> = s.directions.clone().filter_map(|i| directions[i]).collect();
+                    let d: Vec<f64> = s.levels.clone().filter_map(|i| levels[i]).collect();
+                    Spread::of(&a).median.is_some_and(|m| m > limit)
+                        && Spread::of(&d).median.is_none_or(|m| m > level_limit)
+                })
+                .map(|s| s.index)
+                .collect();
+            PhotoResiduals {
+                name: photo.name.clone(),
+                strokes: photo.strokes.len(),
+                direction_deg: Spread::of(&angles),
+                level_px: Spread::of(&distances),
+                unexplained_strokes: unexplained,
+            }
+        })
+        .collect()
+}
+
+/// The direction error (degrees) beyond which a stroke counts as unexplained: where the
+/// Cauchy weight 1/(1 + s) of its doubled-angle residual |Δu| = 2 sin Δθ falls below a
+/// fifth, two scales out.
+pub fn unexplained_limit_deg(direction_scale: f64) -> f64 {
+    direction_scale.clamp(0.0, 1.0).asin().to_degrees() * 2.0
+}
+
+/// A control set's stroke residuals on a dataset, measured as the fit measures them.
+pub struct StrokeMeasures {
+    /// The samples.
+    pub observations: Observations,
+    /// Per direction sample, the angle between stroke and model direction, degrees.
+    pub directions: Vec<Option<f64>>,
+    /// Per direction sample, the model's unit vein direction in the image.
+    pub model_directions: Vec<Option<glam::DVec2>>,
+    /// Per level sample, its distance from its stroke's vein, pixels.
+    pub levels: Vec<Option<f64>>,
+    /// Per photograph.
+    pub photos: Vec<PhotoResiduals>,
+}
+
+/// Measures `set` against the dataset's strokes with the project's sampling and level
+/// settings; `None` when the set has no single vein texture (nothing to compare with).
+pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeasures> {
+    let project = &dataset.project;
+    let solver = &project.solver;
+    let kinds: std::collections::BTreeSet<TextureKind> =
+        set.control_points.iter().map(|p| p.texture).collect();
+    let [kind] = kinds.into_iter().collect::<Vec<_>>()[..] else {
+        return None;
+    };
+    let crest = crest_level(kind, &project.pattern)?;
+    let positions: Vec<glam::DVec3> = set
+        .control_points
+        .iter()
+        .map(|p| glam::DVec3::from_array(p.position))
+        .collect();
+    let weighting =
+        weights::Weighting::new(&positions, set.order, set.radius, solver.nearest as usize);
+    let observations = Observations::new(
+        dataset,
+        &weighting,
+        &SamplingSettings {
+            spacing_px: solver.sample_spacing_px,
+            max_view_angle_deg: solver.max_view_angle_deg,
+        },
+    );
+    let points = set.control_points.len();
+    let turbulent = set.control_points.iter().any(|p| p.turbulence > 0.0);
+    let problem = GeometricProblem {
+        observations: &observations,
+        layout: Layout::new(&[FitField::Rotation], points),
+        base: set.clone(),
+        kind,
+        params: project.pattern,
+        turbulence_on: turbulent && project.pattern.octaves > 0,
+        settings: geometric_settings(project, Some(solver.levels), crest),
+        start: Layout::new(&[FitField::Rotation], points).pack(set),
+        neighbours: Vec::new(),
+    };
+    let x = problem.start.clone();
+    let model_directions = problem.model_directions(&x);
+    let (directions, levels) = problem.measures(&x);
+    let photos = photo_residuals(dataset, &observations, &directions, &levels, solver);
+    Some(StrokeMeasures {
+        directions,
+        model_directions,
+        levels,
+        photos,
+        observations,
+    })
+}
+
 /// Told of every iteration: the stage, the iteration and the cost.
 pub type FitObserver = std::sync::Arc<dyn Fn(&str, u64, f64) + Send + Sync>;
 
@@ -1003,46 +1132,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             Some(solver.levels),
             full,
         );
-        let x = problem.start.clone();
-        let (directions, levels) = problem.measures(&x);
-        // Cauchy weight 1/(1 + s) below 0.2: |Δu| = 2 sin Δθ beyond 2 scales.
-        let limit = (solver.direction_scale).clamp(0.0, 1.0).asin().to_degrees() * 2.0;
-        dataset
-            .photos
-            .iter()
-            .enumerate()
-            .map(|(index, photo)| {
-                let strokes: Vec<&observations::StrokeSamples> = observations
-                    .strokes
-                    .iter()
-                    .filter(|s| s.photo == index)
-                    .collect();
-                let angles: Vec<f64> = strokes
-                    .iter()
-                    .flat_map(|s| s.directions.clone().filter_map(|i| directions[i]))
-                    .collect();
-                let distances: Vec<f64> = strokes
-                    .iter()
-                    .flat_map(|s| s.levels.clone().filter_map(|i| levels[i]))
-                    .collect();
-                let unexplained = strokes
-                    .iter()
-                    .filter(|s| {
-                        let a: Vec<f64> =
-                            s.directions.clone().filter_map(|i| directions[i]).collect();
-                        Spread::of(&a).median.is_some_and(|m| m > limit)
-                    })
-                    .map(|s| s.index)
-                    .collect();
-                PhotoResiduals {
-                    name: photo.name.clone(),
-                    strokes: photo.strokes.len(),
-                    direction_deg: Spread::of(&angles),
-                    level_px: Spread::of(&distances),
-                    unexplained_strokes: unexplained,
-                }
-            })
-            .collect()
+        let (directions, levels) = problem.measures(&problem.start);
+        photo_residuals(dataset, &observations, &directions, &levels, solver)
     };
 
     // 4. Colours.

@@ -578,25 +578,18 @@ impl GeometricProblem<'_> {
     /// and per level sample its distance from its stroke's level set (pixels; the level
     /// as the settings say).
     pub fn measures(&self, x: &DVector<f64>) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
-        let set = self.set_at(x);
-        let (attributes, _) = point_attributes(&set, &self.layout);
-        let obs = self.observations;
-        let directions = obs
-            .directions
-            .par_iter()
-            .enumerate()
-            .map(|(i, sample)| {
-                let l = self.evaluate(&attributes, sample, obs.direction_weights.row(i), false);
-                l.phase?;
-                let d = sample.normal.cross(l.phase_gradient);
-                let m = sample.image_vector(d);
-                if m.length_squared().is_nan() || m.length_squared() <= 1e-300 {
-                    return None;
-                }
-                let cos = m.normalize().dot(sample.tangent).abs().min(1.0);
+        let directions = self
+            .model_directions(x)
+            .iter()
+            .zip(&self.observations.directions)
+            .map(|(m, sample)| {
+                let cos = m.as_ref()?.dot(sample.tangent).abs().min(1.0);
                 Some(cos.acos().to_degrees())
             })
             .collect();
+        let set = self.set_at(x);
+        let (attributes, _) = point_attributes(&set, &self.layout);
+        let obs = self.observations;
         let mut levels = vec![None; obs.levels.len()];
         for stroke in &obs.strokes {
             let values: Vec<(usize, f64, f64)> = stroke
@@ -627,6 +620,25 @@ impl GeometricProblem<'_> {
             }
         }
         (directions, levels)
+    }
+
+    /// The model's vein direction `n × ∇φ` at each direction sample at `x`, projected into
+    /// the image and normalised (undirected; `None` where the model has no direction).
+    pub fn model_directions(&self, x: &DVector<f64>) -> Vec<Option<DVec2>> {
+        let set = self.set_at(x);
+        let (attributes, _) = point_attributes(&set, &self.layout);
+        let obs = self.observations;
+        obs.directions
+            .par_iter()
+            .enumerate()
+            .map(|(i, sample)| {
+                let l = self.evaluate(&attributes, sample, obs.direction_weights.row(i), false);
+                l.phase?;
+                let m = sample.image_vector(sample.normal.cross(l.phase_gradient));
+                (m.length_squared().is_finite() && m.length_squared() > 1e-300)
+                    .then(|| m.normalize())
+            })
+            .collect()
     }
 
     /// Residual count at `x`.

@@ -43,6 +43,44 @@ impl Format {
     }
 }
 
+/// Encodes 8-bit RGB samples as `format` into `w` (`quality` only for JPEG).
+fn encode_into(
+    w: impl std::io::Write,
+    format: Format,
+    quality: u8,
+    width: u32,
+    height: u32,
+    samples: &[u8],
+) -> std::io::Result<()> {
+    match format {
+        Format::Png => {
+            PngEncoder::new(w).write_image(samples, width, height, image::ExtendedColorType::Rgb8)
+        }
+        Format::Jpeg => JpegEncoder::new_with_quality(w, quality).write_image(
+            samples,
+            width,
+            height,
+            image::ExtendedColorType::Rgb8,
+        ),
+    }
+    .map_err(std::io::Error::other)
+}
+
+/// Encodes 8-bit RGB samples as `format` in memory (`quality` only for JPEG).
+pub fn encode_rgb8(
+    format: Format,
+    quality: u8,
+    width: u32,
+    height: u32,
+    samples: &[u8],
+) -> Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    encode_into(&mut bytes, format, quality, width, height, samples).map_err(|e| {
+        crate::error::Error::Failed(format!("encoding a {width} × {height} image: {e}"))
+    })?;
+    Ok(bytes)
+}
+
 /// Writes linear colours as an 8-bit sRGB image in the format `path` names, creating its
 /// folder.
 pub fn write_srgb8(path: &Path, width: u32, height: u32, linear: &[Rgb]) -> Result<()> {
@@ -52,30 +90,14 @@ pub fn write_srgb8(path: &Path, width: u32, height: u32, linear: &[Rgb]) -> Resu
     }
     let pixels: Vec<u8> = linear.iter().flat_map(|c| c.map(linear_to_srgb8)).collect();
     write_atomically(path, |w| {
-        match format {
-            Format::Png => PngEncoder::new(w).write_image(
-                &pixels,
-                width,
-                height,
-                image::ExtendedColorType::Rgb8,
-            ),
-            Format::Jpeg => JpegEncoder::new_with_quality(w, JPEG_QUALITY).write_image(
-                &pixels,
-                width,
-                height,
-                image::ExtendedColorType::Rgb8,
-            ),
-        }
-        .map_err(std::io::Error::other)
+        encode_into(w, format, JPEG_QUALITY, width, height, &pixels)
     })
 }
 
 /// Writes an 8-bit RGB PNG of already encoded samples.
 pub fn write_rgb8_png(path: &Path, width: u32, height: u32, samples: &[u8]) -> Result<()> {
     write_atomically(path, |w| {
-        PngEncoder::new(w)
-            .write_image(samples, width, height, image::ExtendedColorType::Rgb8)
-            .map_err(std::io::Error::other)
+        encode_into(w, Format::Png, JPEG_QUALITY, width, height, samples)
     })
 }
 
