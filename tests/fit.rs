@@ -317,6 +317,23 @@ fn scales_and_colours_come_back_with_the_veins() {
                 .iter()
                 .all(|s| s.is_some_and(|s| s > 0.0 && s < 0.1))
         );
+        // The scales along the veins are unseen: held in their start ratio (1 : 1 : 1) to
+        // the period the strokes first showed, with no uncertainty.
+        let s = u.scale.unwrap();
+        assert!(s[0].is_some() && s[1].is_none() && s[2].is_none(), "{s:?}");
+        assert_eq!(f.scale[1], f.scale[2]);
+        assert!((f.scale[1] / f.scale[0] - 1.0).abs() < 0.3, "{:?}", f.scale);
+    }
+    let unobservable = summary["unobservable"].as_array().unwrap();
+    for j in 0..3 {
+        for c in [1, 2] {
+            assert!(
+                unobservable.iter().any(|u| u["control_point"] == j
+                    && u["field"] == "scale"
+                    && u["component"] == c),
+                "{unobservable:?}"
+            );
+        }
     }
 }
 

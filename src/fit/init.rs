@@ -167,7 +167,8 @@ pub fn normal_angles(normal: DVec3) -> (f64, f64) {
     )
 }
 
-/// Sets the scale along each vein normal (and, with `offset_too`, the offset along it) from
+/// Sets the scale along each vein normal, the others in proportion (and, with
+/// `offset_too`, the offset along the normal) from
 /// the spacing of the strokes, measured in the set's own phase: at each stroke vertex,
 /// `ψ = φ · s_x` (the distance along the local normal, whatever the scale). The period is
 /// the largest p below two thirds of the strokes' span at which they are coherent,
@@ -222,7 +223,10 @@ pub fn initialise_periods(
                 .collect();
             let (p, crest_position) = period(&positions)?;
             let point = &mut set.control_points[j];
-            point.scale[0] = p;
+            // The scales along the veins, which the fit holds, keep their ratio to it: the
+            // noise of a turbulent texture keeps the shape the start gave it.
+            let ratio = p / point.scale[0];
+            point.scale = point.scale.map(|s| s * ratio);
             if offset_too {
                 // φ = N·(P − T)/s: moving T by δ along N shifts ψ by −δ; put a crest at
                 // ψ = crest_position, i.e. ψ − δ ≡ crest · p.

@@ -716,13 +716,13 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
     let turbulent = set.control_points.iter().any(|p| p.turbulence > 0.0);
     let problem = GeometricProblem {
         observations: &observations,
-        layout: Layout::new(&[FitField::Rotation], points),
+        layout: Layout::for_texture(&[FitField::Rotation], points, kind),
         base: set.clone(),
         kind,
         params: project.pattern,
         turbulence_on: turbulent && project.pattern.octaves > 0,
         settings: geometric_settings(project, Some(solver.levels), crest),
-        start: Layout::new(&[FitField::Rotation], points).pack(set),
+        start: Layout::for_texture(&[FitField::Rotation], points, kind).pack(set),
         neighbours: Vec::new(),
     };
     let x = problem.start.clone();
@@ -883,7 +883,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let points = set.control_points.len();
     if has(FitField::Rotation) && solver.global_start {
         let problem = make_problem(
-            Layout::new(&[FitField::Rotation], points),
+            Layout::for_texture(&[FitField::Rotation], points, kind),
             &set,
             Some(Levels::Free),
             schedule[0],
@@ -922,7 +922,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         );
         if level == 0 && !direction_fields.is_empty() {
             let problem = make_problem(
-                Layout::new(&direction_fields, points),
+                Layout::for_texture(&direction_fields, points, kind),
                 &set,
                 Some(Levels::Free),
                 octaves,
@@ -965,7 +965,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 let fields = usable(&geometric);
                 let cost = |candidate: &ControlSet| {
                     let p = make_problem(
-                        Layout::new(&fields, points),
+                        Layout::for_texture(&fields, points, kind),
                         candidate,
                         Some(Levels::Crest),
                         octaves,
@@ -986,7 +986,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             && solver.global_start
         {
             let problem = make_problem(
-                Layout::new(&[FitField::Rotation], points),
+                Layout::for_texture(&[FitField::Rotation], points, kind),
                 &set,
                 Some(solver.levels),
                 octaves,
@@ -1000,7 +1000,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         let fields = usable(&geometric);
         if !fields.is_empty() {
             let problem = make_problem(
-                Layout::new(&fields, points),
+                Layout::for_texture(&fields, points, kind),
                 &set,
                 Some(solver.levels),
                 octaves,
@@ -1031,7 +1031,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let mut uncertainties: Vec<Uncertainty> = vec![Uncertainty::default(); points];
     if !last_problem_fields.is_empty() {
         let problem = make_problem(
-            Layout::new(&last_problem_fields, points),
+            Layout::for_texture(&last_problem_fields, points, kind),
             &set,
             Some(solver.levels),
             full,
@@ -1041,23 +1041,29 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         let layout = &problem.layout;
         for (jp, u) in uncertainties.iter_mut().enumerate() {
             let point = &set.control_points[jp];
-            let mut k = 0;
             for field in &layout.fields {
                 let count = if *field == FitField::Turbulence { 1 } else { 3 };
                 let mut values = [None; 3];
-                for (c, value) in values.iter_mut().enumerate().take(count) {
-                    let i = jp * layout.per_point() + k + c;
-                    if !observable[i] {
-                        unobservable.push(Unobservable {
-                            control_point: jp,
-                            field: *field,
-                            component: c,
-                        });
+                // Components the layout holds (the scales along the veins) stay `None`.
+                let mut seen = [false; 3];
+                for k in 0..layout.per_point() {
+                    let (f, c) = problem::field_and_component(layout.local(k));
+                    if f != *field {
+                        continue;
                     }
-                    *value = deviation[i].map(|d| match field {
+                    let i = jp * layout.per_point() + k;
+                    seen[c] = observable[i];
+                    values[c] = deviation[i].map(|d| match field {
                         FitField::Rotation => d.to_degrees(),
                         FitField::Scale => d * point.scale[c],
                         _ => d,
+                    });
+                }
+                for (c, _) in seen.iter().enumerate().take(count).filter(|(_, s)| !**s) {
+                    unobservable.push(Unobservable {
+                        control_point: jp,
+                        field: *field,
+                        component: c,
                     });
                 }
                 match field {
@@ -1067,7 +1073,6 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                     FitField::Turbulence => u.turbulence = Some(values[0]),
                     _ => {}
                 }
-                k += count;
             }
         }
     }
@@ -1076,7 +1081,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let against_truth = match &dataset.truth {
         Some(truth) if truth.control_points.len() == points && !last_problem_fields.is_empty() => {
             let problem = make_problem(
-                Layout::new(&last_problem_fields, points),
+                Layout::for_texture(&last_problem_fields, points, kind),
                 truth,
                 Some(solver.levels),
                 full,
@@ -1127,7 +1132,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // Residuals per photograph at the fitted geometry.
     let photos = {
         let problem = make_problem(
-            Layout::new(&last_problem_fields, points),
+            Layout::for_texture(&last_problem_fields, points, kind),
             &set,
             Some(solver.levels),
             full,
@@ -1240,7 +1245,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             },
         },
         unobservable,
-        uncertainty: if Layout::new(&last_problem_fields, points).len() > problem::DENSE_PARAMETERS
+        uncertainty: if Layout::for_texture(&last_problem_fields, points, kind).len()
+            > problem::DENSE_PARAMETERS
         {
             "diagonal"
         } else {

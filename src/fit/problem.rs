@@ -82,6 +82,24 @@ impl Layout {
         }
     }
 
+    /// The layout of `fields` for texture `kind`: the scales along the veins are left out
+    /// (held at their start), for the veins do not show them: y′ and z′ of the planar
+    /// textures (sine, marble, stripes: the phase grows along x′ alone) and y′ of wood (the
+    /// axis its rings turn about). Turbulence sees them faintly, through the noise alone,
+    /// and a scale seen that faintly drifts without bound in a fit.
+    pub fn for_texture(fields: &[FitField], points: usize, kind: TextureKind) -> Self {
+        let mut layout = Self::new(fields, points);
+        let along_veins: &[usize] = match kind {
+            TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes => &[1, 2],
+            TextureKind::Wood => &[1],
+            TextureKind::Checker => &[],
+        };
+        layout
+            .locals
+            .retain(|&l| !(field_of(l) == FitField::Scale && along_veins.contains(&(l % 3))));
+        layout
+    }
+
     /// Parameters per control point.
     pub fn per_point(&self) -> usize {
         self.locals.len()
