@@ -87,8 +87,8 @@ fn colour_cell(s: &mut String, c: Rgb, sigma: Option<[Option<f64>; 3]>) {
     let tip = match sigma {
         Some(u) if u.iter().any(Option::is_none) => " unobservable".to_string(),
         Some(u) => format!(
-            " ± {}",
-            u.map(|v| number(v.map(|x| x * 255.0), 1)).join("/")
+            " ± {} (of 255)",
+            u.map(|v| number(v.map(|x| x * 255.0), 1)).join(", ")
         ),
         None => String::new(),
     };
@@ -261,12 +261,12 @@ pub fn html(v: &Verification) -> String {
     let mut s = String::with_capacity(1 << 20);
     let _ = write!(
         s,
-        r#"<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><meta name="viewport" content="width=device-width, initial-scale=1"><title>tcf verification: {d}</title><style>{STYLE}</style></head><body><h1>tcf verification</h1><p class="sub">dataset {d} · control set {c}</p>"#,
+        r##"<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><meta name="viewport" content="width=device-width, initial-scale=1"><title>tcf verification: {d}</title><style>{STYLE}</style></head><body><h1>tcf verification</h1><p class="sub">dataset {d} · control set {c}</p><p class="legend"><a href="#summary">summary</a> <a href="#points">control points</a> <a href="#photos">photographs</a> <a href="#fit">fit</a> <a href="#timings">timings</a></p>"##,
         d = escape(&m.dataset),
         c = escape(&m.controls)
     );
 
-    s.push_str(r#"<h2>Summary</h2><div class="cards">"#);
+    s.push_str(r#"<h2 id="summary">Summary</h2><div class="cards">"#);
     let o = &m.overall;
     card(
         &mut s,
@@ -363,43 +363,7 @@ pub fn html(v: &Verification) -> String {
         )
     );
 
-    if let Some(f) = &m.fit {
-        s.push_str("<h2>Fit</h2>");
-        let series: Vec<Series> = f
-            .stages
-            .iter()
-            .filter(|st| !st.cost_history.is_empty())
-            .map(|st| Series {
-                name: &st.name,
-                costs: &st.cost_history,
-            })
-            .collect();
-        let _ = write!(
-            s,
-            r#"<div class="plots">{}</div>"#,
-            cost_plot(&series, "cost per iteration and stage")
-        );
-        s.push_str(r#"<table><tr><th class="l">stage</th><th>parameters</th><th>residuals</th><th>iterations</th><th>start cost</th><th>end cost</th><th class="l">stopped by</th><th>seconds</th></tr>"#);
-        for st in &f.stages {
-            let _ = write!(
-                s,
-                r#"<tr><td class="l">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.4e}</td><td>{:.4e}</td><td class="l">{}</td><td>{:.3}</td></tr>"#,
-                escape(&st.name),
-                st.parameters,
-                st.residuals,
-                st.iterations,
-                st.start_cost,
-                st.end_cost,
-                st.termination
-                    .map(|t| format!("{t:?}"))
-                    .unwrap_or_else(|| "closed form".into()),
-                st.seconds
-            );
-        }
-        s.push_str("</table>");
-    }
-
-    s.push_str("<h2>Control points</h2><p>Values with one standard deviation where they were fitted. Cells marked <span style=\"background:#fff3cd\">unobservable</span> were not determined by the strokes and photographs and are held at their start: add strokes or photographs near that point, or remove it.</p>");
+    s.push_str("<h2 id=\"points\">Control points</h2><p>Values with one standard deviation where they were fitted. Cells marked <span style=\"background:#fff3cd\">unobservable</span> were not determined by the strokes and photographs and are held at their start: add strokes or photographs near that point, or remove it.</p>");
     let points = &m.control_set.control_points;
     let extra = extra_fields(points);
     s.push_str(r#"<table><tr><th>#</th><th class="l">texture</th><th class="l">position</th><th>rx °</th><th>ry °</th><th>rz °</th><th>sx</th><th>sy</th><th>sz</th><th class="l">colour1</th><th class="l">colour2</th>"#);
@@ -441,7 +405,7 @@ pub fn html(v: &Verification) -> String {
         );
     }
 
-    s.push_str(r#"<h2>Photographs</h2><p class="legend">"#);
+    s.push_str(r#"<h2 id="photos">Photographs</h2><p class="legend">"#);
     for (i, p) in m.photos.iter().enumerate() {
         let _ = write!(
             s,
@@ -454,10 +418,46 @@ pub fn html(v: &Verification) -> String {
         photo_section(&mut s, v, i, view);
     }
 
+    if let Some(f) = &m.fit {
+        s.push_str(r#"<h2 id="fit">Fit</h2>"#);
+        let series: Vec<Series> = f
+            .stages
+            .iter()
+            .filter(|st| !st.cost_history.is_empty())
+            .map(|st| Series {
+                name: &st.name,
+                costs: &st.cost_history,
+            })
+            .collect();
+        let _ = write!(
+            s,
+            r#"<div class="plots">{}</div>"#,
+            cost_plot(&series, "cost per iteration and stage")
+        );
+        s.push_str(r#"<table><tr><th class="l">stage</th><th>parameters</th><th>residuals</th><th>iterations</th><th>start cost</th><th>end cost</th><th class="l">stopped by</th><th>seconds</th></tr>"#);
+        for st in &f.stages {
+            let _ = write!(
+                s,
+                r#"<tr><td class="l">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.4e}</td><td>{:.4e}</td><td class="l">{}</td><td>{:.3}</td></tr>"#,
+                escape(&st.name),
+                st.parameters,
+                st.residuals,
+                st.iterations,
+                st.start_cost,
+                st.end_cost,
+                st.termination
+                    .map(|t| format!("{t:?}"))
+                    .unwrap_or_else(|| "closed form".into()),
+                st.seconds
+            );
+        }
+        s.push_str("</table>");
+    }
+
     let t = &m.timings;
     let _ = write!(
         s,
-        r#"<h2>Timings</h2><table><tr><th class="l">step</th><th>seconds</th></tr>{}<tr><td class="l">rendering</td><td>{:.2}</td></tr><tr><td class="l">measuring the strokes</td><td>{:.2}</td></tr><tr><td class="l">verification in all</td><td>{:.2}</td></tr></table></body></html>"#,
+        r#"<h2 id="timings">Timings</h2><table><tr><th class="l">step</th><th>seconds</th></tr>{}<tr><td class="l">rendering</td><td>{:.2}</td></tr><tr><td class="l">measuring the strokes</td><td>{:.2}</td></tr><tr><td class="l">verification in all</td><td>{:.2}</td></tr></table></body></html>"#,
         m.fit
             .as_ref()
             .map(|f| format!(

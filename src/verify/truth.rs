@@ -6,6 +6,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use crate::colour::{delta_e, rgb_srgb_to_linear};
+use crate::fit::Spread;
 use crate::tcf::ControlPoint;
 use crate::tcf::texture_space::rotation;
 use crate::texture::TextureKind;
@@ -65,11 +66,9 @@ fn observable_scale(point: &ControlPoint) -> f64 {
     }
 }
 
-/// The median of the finite values.
+/// The median of the finite values, as [`Spread`] takes it.
 fn median(values: impl Iterator<Item = f64>) -> Option<f64> {
-    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
-    v.sort_by(f64::total_cmp);
-    (!v.is_empty()).then(|| v[(v.len() - 1) / 2])
+    Spread::of(&values.collect::<Vec<_>>()).median
 }
 
 /// Compares `fitted` with `truth` point by point; `None` when they differ in length.
