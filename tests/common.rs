@@ -104,7 +104,13 @@ pub fn look_at(centre: DVec3, target: DVec3) -> (glam::DQuat, DVec3) {
 
 /// A sphere of radius 1 seen by three 320 × 240 cameras; `controls` and `project` as given.
 pub fn sphere_scene(dir: &std::path::Path, controls: &str, project: &str) {
-    let obj = uv_sphere_obj(48, 24, 0.0);
+    sphere_scene_with_facets(dir, controls, project, 48);
+}
+
+/// [`sphere_scene`] with `around` facets around the equator (and half as many from pole to
+/// pole).
+pub fn sphere_scene_with_facets(dir: &std::path::Path, controls: &str, project: &str, around: u32) {
+    let obj = uv_sphere_obj(around, around / 2, 0.0);
     std::fs::write(dir.join("mesh.obj"), obj).unwrap();
     std::fs::write(
         dir.join("cameras.txt"),

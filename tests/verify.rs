@@ -6,7 +6,7 @@ use std::process::{Command, Output};
 
 use base64::Engine;
 
-use crate::common::{SINE, simulate, sphere_scene};
+use crate::common::{SINE, simulate, sphere_scene, sphere_scene_with_facets};
 
 const TCF: &str = env!("CARGO_BIN_EXE_tcf");
 
@@ -40,7 +40,7 @@ fn number(v: &serde_json::Value) -> f64 {
 
 /// A noise-free sphere dataset in `dir`/data.
 fn noise_free_dataset(dir: &Path) -> std::path::PathBuf {
-    sphere_scene(dir, SINE, NOISE_FREE);
+    sphere_scene_with_facets(dir, SINE, NOISE_FREE, 384);
     let data = dir.join("data");
     simulate(dir, &data);
     data
@@ -57,14 +57,14 @@ fn the_truth_verifies_best_and_a_set_turned_45_degrees_badly() {
     assert_eq!(number(&o["colour"]["psnr_db"]), 150.0);
     assert!((number(&o["colour"]["ssim"]) - 1.0).abs() < 1e-9);
     assert!(number(&o["colour"]["pixels"]) > 10_000.0);
-    // Stroke vertices traced on the crests lie on the truth's veins to rounding. Between
-    // vertices the samples lie on the spline through them, and the model's direction uses
-    // the interpolated normal where the render's crests follow this coarse sphere's flat
-    // facets (7.5° apart): about half a degree.
+    // Stroke vertices traced on the crests lie on the truth's veins to rounding; the
+    // direction samples between them lie on the spline through them, and the model's
+    // direction uses the interpolated normal where the render's crests follow the flat
+    // facets (here 0.94° apart): zero to a few hundredths of a degree.
     assert!(number(&o["level_px"]["p95"]) < 1e-9, "{o}");
     assert!(number(&o["directions"]["samples"]) > 200.0, "{o}");
-    assert!(number(&o["directions"]["median_deg"]) < 1.0, "{o}");
-    assert!(number(&o["directions"]["p95_deg"]) < 5.0, "{o}");
+    assert!(number(&o["directions"]["median_deg"]) < 0.1, "{o}");
+    assert!(number(&o["directions"]["p95_deg"]) < 2.0, "{o}");
     assert_eq!(o["unexplained_strokes"], 0);
     let t = &truth["against_truth"];
     assert_eq!(number(&t["median_axis_deg"]), 0.0);
