@@ -278,6 +278,9 @@ pub struct Solver {
     /// nearest neighbours (0: none), per squared radian, squared log-scale or squared mesh
     /// unit. It holds points few strokes see; it also resists windings between them.
     pub smoothness_weight: f64,
+    /// Weight of the photographs' pixels against the strokes in the last geometric stage
+    /// (0: the geometry from the strokes alone).
+    pub photometric_weight: f64,
     /// Pixel stride of the colour samples.
     pub colour_stride_px: u32,
     /// Control points to place when the dataset has no controls.json.
@@ -301,6 +304,7 @@ impl Default for Solver {
             max_iterations: 100,
             prior_weight: 0.0,
             smoothness_weight: 0.0,
+            photometric_weight: 1.0,
             colour_stride_px: 4,
             control_points: 8,
             global_start: true,
@@ -529,6 +533,13 @@ impl Project {
                 "solver.max_view_angle_deg",
                 "an angle in (0, 90) degrees",
                 v.max_view_angle_deg.to_string(),
+            ));
+        }
+        if !(v.photometric_weight.is_finite() && v.photometric_weight >= 0.0) {
+            return Err(bad(
+                "solver.photometric_weight",
+                "a finite number >= 0",
+                v.photometric_weight.to_string(),
             ));
         }
         if !(v.smoothness_weight.is_finite() && v.smoothness_weight >= 0.0) {

@@ -59,6 +59,7 @@ fn sine_problem<'a>(
         },
         start,
         neighbours: Vec::new(),
+        photometric: None,
     }
 }
 
@@ -98,6 +99,54 @@ fn the_jacobian_matches_central_differences() {
         }
         assert!(worst < 1e-5, "{levels:?}: {worst}");
     }
+    // The photographs' pixels as residuals of the geometry, the palette held.
+    let dataset = Dataset::load(&data).unwrap();
+    let pixels = tcf::fit::colours::colour_samples(&dataset, 8).unwrap();
+    assert!(pixels.len() > 500, "{}", pixels.len());
+    let positions: Vec<glam::DVec3> = truth
+        .control_points
+        .iter()
+        .map(|p| glam::DVec3::from_array(p.position))
+        .collect();
+    let weighting = Weighting::new(&positions, truth.order, truth.radius, 0);
+    let palette = |pick: fn(&tcf::tcf::ControlPoint) -> [f64; 3]| -> Vec<[f64; 3]> {
+        truth
+            .control_points
+            .iter()
+            .map(|p| tcf::colour::rgb_srgb_to_linear(pick(p)))
+            .collect()
+    };
+    let layout = Layout::new(&[FitField::Rotation, FitField::Scale, FitField::Offset], 3);
+    let mut base = truth.clone();
+    for p in &mut base.control_points {
+        p.rotation[2] -= 3.0;
+        p.scale[0] *= 0.97;
+    }
+    let start = layout.pack(&base);
+    let mut problem = sine_problem(&obs, layout, base, false, None);
+    problem.photometric = Some(tcf::fit::problem::Photometric {
+        samples: &pixels,
+        weights: weighting.table(&pixels.iter().map(|p| p.position).collect::<Vec<_>>()),
+        colour1: palette(|p| p.colour1),
+        colour2: palette(|p| p.colour2),
+        scale: 0.05,
+        weight: 1.0,
+    });
+    let (r, j) = problem.jacobian(&start);
+    assert_eq!(r.len(), 3 * pixels.len());
+    let h = 1e-6;
+    let mut worst: f64 = 0.0;
+    for k in 0..start.len() {
+        let (mut plus, mut minus) = (start.clone(), start.clone());
+        plus[k] += h;
+        minus[k] -= h;
+        let (rp, rm) = (problem.jacobian(&plus).0, problem.jacobian(&minus).0);
+        let col = j.column(k).amax().max(1e-9);
+        for i in 0..r.len() {
+            worst = worst.max(((rp[i] - rm[i]) / (2.0 * h) - j[(i, k)]).abs() / col);
+        }
+    }
+    assert!(worst < 1e-5, "pixels: {worst}");
 }
 
 #[test]
@@ -335,6 +384,49 @@ fn scales_and_colours_come_back_with_the_veins() {
             );
         }
     }
+}
+
+#[test]
+fn the_photographs_pixels_sharpen_the_geometry_the_strokes_found() {
+    let project = |weight: &str| {
+        format!(
+            r#"{{"photos": {{"noise_sigma": 0.01}}, "annotations": {{"jitter_px": 0.3, "max_strokes": 40}},
+                "solver": {{"photometric_weight": {weight}}}}}"#
+        )
+    };
+    let (truth, strokes_only, summary) = round_trip(TURNED, &project("0"));
+    assert!(
+        summary["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s["name"] != "pixels 1")
+    );
+    let (_, with_pixels, summary) = round_trip(TURNED, &project("1"));
+    let stages = summary["stages"].as_array().unwrap();
+    assert!(stages.iter().any(|s| s["name"] == "pixels 1"), "{stages:?}");
+    assert_eq!(summary["converged"], true);
+    let (a, b) = (
+        median(&axis_errors(&truth, &strokes_only)),
+        median(&axis_errors(&truth, &with_pixels)),
+    );
+    assert!(
+        b <= 0.5 * a,
+        "axis {a}° from the strokes, {b}° with the pixels"
+    );
+    let scale_error = |set: &tcf::tcf::ControlSet| {
+        let e: Vec<f64> = truth
+            .control_points
+            .iter()
+            .zip(&set.control_points)
+            .map(|(t, f)| (f.scale[0] / t.scale[0] - 1.0).abs())
+            .collect();
+        median(&e)
+    };
+    assert!(scale_error(&with_pixels) <= scale_error(&strokes_only));
+    // The bound now includes the pixels, and the errors still match it.
+    let z = summary["against_truth"]["rms_z"].as_f64().unwrap();
+    assert!(z > 0.1 && z < 3.0, "RMS z {z}");
 }
 
 #[test]

@@ -724,6 +724,7 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         settings: geometric_settings(project, Some(solver.levels), crest),
         start: Layout::for_texture(&[FitField::Rotation], points, kind).pack(set),
         neighbours: Vec::new(),
+        photometric: None,
     };
     let x = problem.start.clone();
     let model_directions = problem.model_directions(&x);
@@ -736,6 +737,52 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         photos,
         observations,
     })
+}
+
+/// Rounds of the pixel stage at most: geometry with the palette held, then the palette.
+const PIXEL_ROUNDS: usize = 3;
+
+/// The pixel stage ends when a round lowers its cost by less than this share.
+const PIXEL_ROUND_TOLERANCE: f64 = 1e-3;
+
+/// Scale of the pixel residuals in units of the palette fit's robust RMS.
+const PIXEL_SCALE_RMS: f64 = 3.0;
+
+/// The pixels of the pixel stage, their weights, and the scale and palette of its last
+/// round.
+struct Pixels {
+    samples: Vec<colours::ColourSample>,
+    table: weights::WeightTable,
+    scale: f64,
+    palette: (Vec<[f64; 3]>, Vec<[f64; 3]>),
+}
+
+impl Pixels {
+    /// `problem` with these pixels as residuals too, the palette (linear) held.
+    fn attach<'a>(
+        &'a self,
+        mut problem: GeometricProblem<'a>,
+        palette: (Vec<[f64; 3]>, Vec<[f64; 3]>),
+        weight: f64,
+    ) -> GeometricProblem<'a> {
+        problem.photometric = Some(problem::Photometric {
+            samples: &self.samples,
+            weights: self.table.clone(),
+            colour1: palette.0,
+            colour2: palette.1,
+            scale: self.scale,
+            weight,
+        });
+        problem
+    }
+}
+
+/// Every control point's palette colour 1 or 2, linear.
+fn linear_palette(set: &ControlSet, palette: u8) -> Vec<[f64; 3]> {
+    set.control_points
+        .iter()
+        .map(|p| rgb_srgb_to_linear(if palette == 1 { p.colour1 } else { p.colour2 }))
+        .collect()
 }
 
 /// Told of every iteration: the stage, the iteration and the cost.
@@ -878,6 +925,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             settings: geometric_settings(project, levels, crest),
             start,
             neighbours: neighbours.clone(),
+            photometric: None,
         }
     };
     let points = set.control_points.len();
@@ -1026,16 +1074,98 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         }
     }
 
+    // 3b. Pixels: the geometry refined against the photographs' colours too, the palette
+    // held at its closed-form solution for the geometry so far and solved again after
+    // each round. Not for turbulent sets: there the noise the strokes cannot pin down
+    // dominates the pixels' residuals, and each iteration costs the noise's derivatives
+    // at every pixel.
+    let colour_fitted = has(FitField::Colour1) || has(FitField::Colour2);
+    let mut pixels: Option<Pixels> = None;
+    if solver.photometric_weight > 0.0
+        && !turbulence_on
+        && !last_problem_fields.is_empty()
+        && !control.interrupted()
+    {
+        let samples = colours::colour_samples(dataset, solver.colour_stride_px)?;
+        let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
+        let mut data = Pixels {
+            table: weighting.table(&positions),
+            samples,
+            scale: 0.0,
+            palette: (Vec::new(), Vec::new()),
+        };
+        for round in 1..=PIXEL_ROUNDS {
+            if data.samples.is_empty() || control.interrupted() {
+                break;
+            }
+            let palette = colours::solve_colours(
+                &Tcf::new(&set, project.pattern),
+                &weighting,
+                &data.samples,
+                &linear_palette(&set, 1),
+                &linear_palette(&set, 2),
+                has(FitField::Colour1),
+                has(FitField::Colour2),
+            );
+            // Three times the colours' robust RMS: the loss bends only for pixels the
+            // model does not explain (highlights, stains, occluders).
+            data.scale = (PIXEL_SCALE_RMS * palette.rms).max(1e-4);
+            data.palette = (palette.colour1, palette.colour2);
+            let problem = data.attach(
+                make_problem(
+                    Layout::for_texture(&last_problem_fields, points, kind),
+                    &set,
+                    Some(solver.levels),
+                    full,
+                ),
+                data.palette.clone(),
+                solver.photometric_weight,
+            );
+            let (x, summary) = run_stage(
+                &format!("pixels {round}"),
+                &problem,
+                problem.start.clone(),
+                solver.max_iterations,
+                control,
+            )?;
+            set = problem.set_at(&x);
+            let settled =
+                summary.start_cost - summary.end_cost <= PIXEL_ROUND_TOLERANCE * summary.start_cost;
+            if let Some(t) = summary.termination {
+                converged &= t.converged();
+                last_termination = Some(t);
+            }
+            stages.push(summary);
+            if settled {
+                break;
+            }
+        }
+        pixels = Some(data);
+    }
+    // The stage that settles the geometry: the strokes, and the pixels where they were
+    // fitted too (with the palette `palette`, linear).
+    let final_problem = |base: &ControlSet, palette: (Vec<[f64; 3]>, Vec<[f64; 3]>)| {
+        let problem = make_problem(
+            Layout::for_texture(&last_problem_fields, points, kind),
+            base,
+            Some(solver.levels),
+            full,
+        );
+        match &pixels {
+            Some(data) => data.attach(problem, palette, solver.photometric_weight),
+            None => problem,
+        }
+    };
+
     // Observability and uncertainty of the geometric parameters at the solution.
     let mut unobservable = Vec::new();
     let mut uncertainties: Vec<Uncertainty> = vec![Uncertainty::default(); points];
     if !last_problem_fields.is_empty() {
-        let problem = make_problem(
-            Layout::for_texture(&last_problem_fields, points, kind),
-            &set,
-            Some(solver.levels),
-            full,
-        );
+        let palette = pixels
+            .as_ref()
+            .map(|d| d.palette.clone())
+            .unwrap_or_default();
+        let problem = final_problem(&set, palette);
         let x = problem.start.clone();
         let (observable, deviation) = observability_at(&problem, &x);
         let layout = &problem.layout;
@@ -1080,12 +1210,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // The errors against the truth, in units of the bound there.
     let against_truth = match &dataset.truth {
         Some(truth) if truth.control_points.len() == points && !last_problem_fields.is_empty() => {
-            let problem = make_problem(
-                Layout::for_texture(&last_problem_fields, points, kind),
-                truth,
-                Some(solver.levels),
-                full,
-            );
+            let problem =
+                final_problem(truth, (linear_palette(truth, 1), linear_palette(truth, 2)));
             let x_true = problem.start.clone();
             let x_fit = problem.layout.pack(&set);
             let (observable, bound) = observability_at(&problem, &x_true);
@@ -1144,20 +1270,14 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // 4. Colours.
     let mut colour_rms = None;
     let mut colour_samples = 0;
-    if (has(FitField::Colour1) || has(FitField::Colour2)) && !control.interrupted() {
+    if colour_fitted && !control.interrupted() {
         let clock = Instant::now();
-        let samples = colours::colour_samples(dataset, solver.colour_stride_px)?;
+        let samples = match pixels {
+            Some(data) => data.samples,
+            None => colours::colour_samples(dataset, solver.colour_stride_px)?,
+        };
         let tcf = Tcf::new(&set, project.pattern);
-        let start1: Vec<[f64; 3]> = set
-            .control_points
-            .iter()
-            .map(|p| rgb_srgb_to_linear(p.colour1))
-            .collect();
-        let start2: Vec<[f64; 3]> = set
-            .control_points
-            .iter()
-            .map(|p| rgb_srgb_to_linear(p.colour2))
-            .collect();
+        let (start1, start2) = (linear_palette(&set, 1), linear_palette(&set, 2));
         let fit = colours::solve_colours(
             &tcf,
             &weighting,

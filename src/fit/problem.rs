@@ -28,10 +28,12 @@ use crate::project::{FitField, Levels, Loss};
 use crate::tcf::ControlSet;
 use crate::texture::{PatternParams, TextureKind};
 
+use super::colours::ColourSample;
 use super::lm::{Curvature, Linearisation, NormalEquations};
 use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
-use super::observations::{Observations, Sample};
+use super::observations::Observations;
 use super::weights::Row;
+use super::weights::WeightTable;
 
 /// Where the model has no vein direction or no phase gradient, the residual is this many
 /// scales: as wrong as a stroke can be, so a degenerate set (veins lying in the surface)
@@ -229,6 +231,25 @@ pub struct ResidualSettings {
     pub smoothness_weight: f64,
 }
 
+/// Photograph pixels as residuals of the geometry, the palette colours held: per pixel the
+/// model's linear colour `f ((1 − v) C1 + v C2)` (C the weighted palette colours, f the
+/// shading, v the texture value) against the observed one, three residuals in linear
+/// units over `scale`, with the stage's robust loss.
+pub struct Photometric<'a> {
+    /// The pixels.
+    pub samples: &'a [ColourSample],
+    /// The control points' weights at each pixel's surface point.
+    pub weights: WeightTable,
+    /// colour1 of every control point, linear.
+    pub colour1: Vec<[f64; 3]>,
+    /// colour2 of every control point, linear.
+    pub colour2: Vec<[f64; 3]>,
+    /// Scale of a pixel's colour residual, linear units.
+    pub scale: f64,
+    /// Weight of the pixels against the strokes.
+    pub weight: f64,
+}
+
 /// The problem of one stage.
 pub struct GeometricProblem<'a> {
     /// The samples.
@@ -249,6 +270,8 @@ pub struct GeometricProblem<'a> {
     pub start: DVector<f64>,
     /// Pairs of neighbouring control points, for the smoothness prior.
     pub neighbours: Vec<(usize, usize)>,
+    /// Photograph pixels, when the stage fits the geometry to them too.
+    pub photometric: Option<Photometric<'a>>,
 }
 
 /// Residual blocks of one sample or stroke: residuals, the parameter columns their
@@ -292,23 +315,24 @@ impl GeometricProblem<'_> {
         (a, ga)
     }
 
-    /// Local derivatives at a sample (only the phase, its gradient and the value, all
-    /// derivatives zero, when `with_jacobian` is false: a cost needs no more).
+    /// Local derivatives at a surface point whose weight row is `row` (only the phase, its
+    /// gradient and the value, all derivatives zero, when `with_jacobian` is false: a cost
+    /// needs no more).
     fn evaluate(
         &self,
         attributes: &[[f64; LOCAL]],
-        sample: &Sample,
+        position: DVec3,
         row: Row,
         with_jacobian: bool,
     ) -> LocalDerivatives {
         if with_jacobian {
-            return self.local(attributes, sample, row);
+            return self.local(attributes, position, row);
         }
         let (a, ga) = Self::interpolate(attributes, row);
         let (phase, phase_gradient, value) = super::local::local_values(
             self.kind,
             &self.params,
-            sample.position,
+            position,
             &a,
             &ga,
             self.turbulence_on,
@@ -323,13 +347,13 @@ impl GeometricProblem<'_> {
         }
     }
 
-    /// Local derivatives at a sample whose weight row is `row`.
-    fn local(&self, attributes: &[[f64; LOCAL]], sample: &Sample, row: Row) -> LocalDerivatives {
+    /// Local derivatives at a surface point whose weight row is `row`.
+    fn local(&self, attributes: &[[f64; LOCAL]], position: DVec3, row: Row) -> LocalDerivatives {
         let (a, ga) = Self::interpolate(attributes, row);
         local_derivatives(
             self.kind,
             &self.params,
-            sample.position,
+            position,
             &a,
             &ga,
             self.turbulence_on,
@@ -347,7 +371,7 @@ impl GeometricProblem<'_> {
         if s.directions {
             blocks.par_extend(obs.directions.par_iter().enumerate().map(|(i, sample)| {
                 let row = obs.direction_weights.row(i);
-                let l = self.evaluate(&attributes, sample, row, with_jacobian);
+                let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
                 let mut rows = Rows::default();
                 if l.phase.is_none() {
                     return rows;
@@ -437,7 +461,7 @@ impl GeometricProblem<'_> {
                 for i in range {
                     let sample = &obs.levels[i];
                     let row = obs.level_weights.row(i);
-                    let l = self.evaluate(&attributes, sample, row, with_jacobian);
+                    let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
                     let Some(phi) = l.phase else { continue };
                     let [ga, gb] = sample.image_gradient_rows;
                     let image_gradient =
@@ -528,6 +552,19 @@ impl GeometricProblem<'_> {
                 rows
             }));
         }
+        if let Some(photometric) = &self.photometric {
+            blocks.par_extend(
+                photometric
+                    .samples
+                    .par_iter()
+                    .enumerate()
+                    .map(|(i, sample)| {
+                        let row = photometric.weights.row(i);
+                        let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
+                        self.pixel_rows(photometric, sample, row, &l, &factors, with_jacobian)
+                    }),
+            );
+        }
         if s.prior_weight > 0.0 {
             let root = s.prior_weight.sqrt();
             for i in 0..self.layout.len() {
@@ -569,6 +606,58 @@ impl GeometricProblem<'_> {
             }
         }
         blocks
+    }
+
+    /// The residual block of one pixel of `photometric`, from the local derivatives `l` at its
+    /// surface point (weight row `row`).
+    fn pixel_rows(
+        &self,
+        photometric: &Photometric,
+        sample: &ColourSample,
+        row: Row,
+        l: &LocalDerivatives,
+        factors: &[f64],
+        with_jacobian: bool,
+    ) -> Rows {
+        let (points, w, _) = row;
+        let (mut c1, mut c2) = ([0.0; 3], [0.0; 3]);
+        for (&j, w) in points.iter().zip(w) {
+            for c in 0..3 {
+                c1[c] += w * photometric.colour1[j as usize][c];
+                c2[c] += w * photometric.colour2[j as usize][c];
+            }
+        }
+        let f = sample.shading;
+        let r: [f64; 3] =
+            std::array::from_fn(|c| f * (c1[c] + l.value * (c2[c] - c1[c])) - sample.observed[c]);
+        let scale2 = photometric.scale * photometric.scale;
+        let (rho, drho) = self
+            .settings
+            .loss
+            .rho(r.iter().map(|v| v * v).sum::<f64>() / scale2);
+        let root = (photometric.weight * drho).sqrt() / photometric.scale;
+        let mut rows = Rows {
+            residuals: r.iter().map(|v| root * v).collect(),
+            cost: 0.5 * photometric.weight * rho,
+            ..Rows::default()
+        };
+        if with_jacobian {
+            let per_point = self.layout.per_point();
+            let width = points.len() * per_point;
+            rows.columns = columns_of(points, per_point);
+            let mut jacobian = vec![0.0; 3 * width];
+            for (e, (&j, w)) in points.iter().zip(w).enumerate() {
+                for k in 0..per_point {
+                    let dv =
+                        w * l.dvalue[self.layout.local(k)] * factors[j as usize * per_point + k];
+                    for c in 0..3 {
+                        jacobian[c * width + e * per_point + k] = root * f * (c2[c] - c1[c]) * dv;
+                    }
+                }
+            }
+            rows.jacobian = jacobian;
+        }
+        rows
     }
 
     /// The weighted residuals and the dense Jacobian at `x` (for tests and small problems).
@@ -615,7 +704,12 @@ impl GeometricProblem<'_> {
                 .clone()
                 .filter_map(|i| {
                     let sample = &obs.levels[i];
-                    let l = self.evaluate(&attributes, sample, obs.level_weights.row(i), false);
+                    let l = self.evaluate(
+                        &attributes,
+                        sample.position,
+                        obs.level_weights.row(i),
+                        false,
+                    );
                     let g = DVec2::new(
                         sample.image_gradient_rows[0].dot(l.phase_gradient),
                         sample.image_gradient_rows[1].dot(l.phase_gradient),
@@ -650,7 +744,12 @@ impl GeometricProblem<'_> {
             .par_iter()
             .enumerate()
             .map(|(i, sample)| {
-                let l = self.evaluate(&attributes, sample, obs.direction_weights.row(i), false);
+                let l = self.evaluate(
+                    &attributes,
+                    sample.position,
+                    obs.direction_weights.row(i),
+                    false,
+                );
                 l.phase?;
                 let m = sample.image_vector(sample.normal.cross(l.phase_gradient));
                 (m.length_squared().is_finite() && m.length_squared() > 1e-300)
