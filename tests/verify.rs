@@ -290,3 +290,59 @@ fn verify_reads_the_fit_summary_beside_the_set_and_rejects_bad_input() {
     let m = verify(&data, &one_path, &out);
     assert!(m["against_truth"].is_null() && m["fit"].is_null());
 }
+
+/// `value` without the wall times, which no two runs share.
+fn without_times(value: &mut serde_json::Value) {
+    match value {
+        serde_json::Value::Object(o) => {
+            o.retain(|k, _| !k.ends_with("seconds"));
+            o.values_mut().for_each(without_times);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(without_times),
+        _ => {}
+    }
+}
+
+#[test]
+fn a_run_gives_the_same_bytes_on_one_thread_and_on_two() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        SINE,
+        r#"{"annotations": {"jitter_px": 0.3, "outlier_fraction": 0.1, "max_strokes": 20}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let run = |threads: &str| {
+        let out = dir.path().join(format!("run{threads}"));
+        let o = Command::new(TCF)
+            .args([
+                "run".as_ref(),
+                data.as_os_str(),
+                "-o".as_ref(),
+                out.as_os_str(),
+            ])
+            .arg("--quiet")
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let (one, two) = (run("1"), run("2"));
+    let read = |p: std::path::PathBuf| std::fs::read(p).unwrap();
+    assert!(read(one.join("controls.json")) == read(two.join("controls.json")));
+    for entry in std::fs::read_dir(one.join("renders")).unwrap() {
+        let name = entry.unwrap().file_name();
+        assert!(read(one.join("renders").join(&name)) == read(two.join("renders").join(&name)));
+    }
+    let metrics = |p: &Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p.join("metrics.json")).unwrap())
+                .unwrap();
+        without_times(&mut v);
+        v.as_object_mut().unwrap().remove("controls");
+        v
+    };
+    assert_eq!(metrics(&one), metrics(&two));
+}

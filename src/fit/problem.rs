@@ -778,87 +778,58 @@ impl NormalEquations for GeometricProblem<'_> {
         let blocks = self.rows(x, true);
         let p = self.layout.len();
         let cost: f64 = blocks.iter().map(|b| b.cost).sum();
-        let gradient = blocks
-            .par_iter()
-            .fold(
-                || vec![0.0; p],
-                |mut g, b| {
-                    let width = b.columns.len();
-                    for (k, r) in b.residuals.iter().enumerate() {
-                        let row = &b.jacobian[k * width..(k + 1) * width];
-                        for (&c, j) in b.columns.iter().zip(row) {
-                            g[c] += j * r;
-                        }
-                    }
-                    g
-                },
-            )
-            .reduce(|| vec![0.0; p], add);
+        let gradient = ordered_sum(&blocks, p, |g, b| {
+            let width = b.columns.len();
+            for (k, r) in b.residuals.iter().enumerate() {
+                let row = &b.jacobian[k * width..(k + 1) * width];
+                for (&c, j) in b.columns.iter().zip(row) {
+                    g[c] += j * r;
+                }
+            }
+        });
         if p > DENSE_PARAMETERS {
             // Matrix-free: JᵀJ v = Σ_B J_Bᵀ (J_B v_B), and its diagonal.
-            let diagonal = blocks
-                .par_iter()
-                .fold(
-                    || vec![0.0; p],
-                    |mut d, b| {
-                        let width = b.columns.len();
-                        for k in 0..b.residuals.len() {
-                            let row = &b.jacobian[k * width..(k + 1) * width];
-                            for (&c, j) in b.columns.iter().zip(row) {
-                                d[c] += j * j;
-                            }
-                        }
-                        d
-                    },
-                )
-                .reduce(|| vec![0.0; p], add);
+            let diagonal = ordered_sum(&blocks, p, |d, b| {
+                let width = b.columns.len();
+                for k in 0..b.residuals.len() {
+                    let row = &b.jacobian[k * width..(k + 1) * width];
+                    for (&c, j) in b.columns.iter().zip(row) {
+                        d[c] += j * j;
+                    }
+                }
+            });
             // The per-point diagonal blocks, for the preconditioner: a block's columns come
             // in runs of `per_point`, one run per control point.
             let size = self.layout.per_point();
-            let point_blocks = blocks
-                .par_iter()
-                .fold(
-                    || vec![0.0; p * size],
-                    |mut m, b| {
-                        let width = b.columns.len();
-                        for k in 0..b.residuals.len() {
-                            let row = &b.jacobian[k * width..(k + 1) * width];
-                            for (run, values) in b.columns.chunks(size).zip(row.chunks(size)) {
-                                let point = run[0] / size;
-                                let target = &mut m[point * size * size..(point + 1) * size * size];
-                                for (&ca, va) in run.iter().zip(values) {
-                                    for (&cc, vc) in run.iter().zip(values) {
-                                        if ca / size == point && cc / size == point {
-                                            target[(ca % size) * size + cc % size] += va * vc;
-                                        }
-                                    }
+            let point_blocks = ordered_sum(&blocks, p * size, |m, b| {
+                let width = b.columns.len();
+                for k in 0..b.residuals.len() {
+                    let row = &b.jacobian[k * width..(k + 1) * width];
+                    for (run, values) in b.columns.chunks(size).zip(row.chunks(size)) {
+                        let point = run[0] / size;
+                        let target = &mut m[point * size * size..(point + 1) * size * size];
+                        for (&ca, va) in run.iter().zip(values) {
+                            for (&cc, vc) in run.iter().zip(values) {
+                                if ca / size == point && cc / size == point {
+                                    target[(ca % size) * size + cc % size] += va * vc;
                                 }
                             }
                         }
-                        m
-                    },
-                )
-                .reduce(|| vec![0.0; p * size], add);
+                    }
+                }
+            });
             let blocks = std::sync::Arc::new(blocks);
             let apply = move |v: &DVector<f64>| -> DVector<f64> {
-                let out = blocks
-                    .par_iter()
-                    .fold(
-                        || vec![0.0; p],
-                        |mut out, b| {
-                            let width = b.columns.len();
-                            for k in 0..b.residuals.len() {
-                                let row = &b.jacobian[k * width..(k + 1) * width];
-                                let jv: f64 =
-                                    b.columns.iter().zip(row).map(|(&c, j)| j * v[c]).sum();
-                                for (&c, j) in b.columns.iter().zip(row) {
-                                    out[c] += j * jv;
-                                }
-                            }
-                            out
-                        },
-                    )
-                    .reduce(|| vec![0.0; p], add);
+                let out = ordered_sum(&blocks, p, |out, b| {
+                    let width = b.columns.len();
+                    for k in 0..b.residuals.len() {
+                        let row = &b.jacobian[k * width..(k + 1) * width];
+                        let jv: f64 = b.columns.iter().zip(row).map(|(&c, j)| j * v[c]).sum();
+                        for (&c, j) in b.columns.iter().zip(row) {
+                            out[c] += j * jv;
+                        }
+                    }
+                });
                 DVector::from_vec(out)
             };
             return Ok(Linearisation {
@@ -873,30 +844,23 @@ impl NormalEquations for GeometricProblem<'_> {
             });
         }
         // JᵀJ block by block: each block's `J_Bᵀ J_B` is a small matrix product over the
-        // columns it touches, added into place; threads sum their own copies.
-        let hessian = blocks
-            .par_iter()
-            .fold(
-                || vec![0.0; p * p],
-                |mut h, b| {
-                    let width = b.columns.len();
-                    for k in 0..b.residuals.len() {
-                        let row = &b.jacobian[k * width..(k + 1) * width];
-                        for (a, &ca) in b.columns.iter().enumerate() {
-                            let ja = row[a];
-                            if ja == 0.0 {
-                                continue;
-                            }
-                            let target = &mut h[ca * p..(ca + 1) * p];
-                            for (&cb, jb) in b.columns.iter().zip(row) {
-                                target[cb] += ja * jb;
-                            }
-                        }
+        // columns it touches, added into place, in a fixed order (see `ordered_sum`).
+        let hessian = ordered_sum(&blocks, p * p, |h, b| {
+            let width = b.columns.len();
+            for k in 0..b.residuals.len() {
+                let row = &b.jacobian[k * width..(k + 1) * width];
+                for (a, &ca) in b.columns.iter().enumerate() {
+                    let ja = row[a];
+                    if ja == 0.0 {
+                        continue;
                     }
-                    h
-                },
-            )
-            .reduce(|| vec![0.0; p * p], add);
+                    let target = &mut h[ca * p..(ca + 1) * p];
+                    for (&cb, jb) in b.columns.iter().zip(row) {
+                        target[cb] += ja * jb;
+                    }
+                }
+            }
+        });
         Ok(Linearisation {
             cost,
             gradient: DVector::from_vec(gradient),
@@ -906,9 +870,32 @@ impl NormalEquations for GeometricProblem<'_> {
 }
 
 /// Element-wise sum of two equal-length vectors.
-fn add(mut a: Vec<f64>, b: Vec<f64>) -> Vec<f64> {
-    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-    a
+/// Parts the residual blocks are split into for a sum: a fixed number, not one per
+/// thread, so that every sum adds the same numbers in the same order whatever the
+/// number of threads, and a fit gives the same bits on one core or many.
+const SUM_PARTS: usize = 4;
+
+/// `Σ_b add_block(·, b)` over `blocks` into a vector of `len`: each of [`SUM_PARTS`]
+/// runs of blocks summed on its own (in parallel), then the runs added in order.
+fn ordered_sum(
+    blocks: &[Rows],
+    len: usize,
+    add_block: impl Fn(&mut [f64], &Rows) + Sync,
+) -> Vec<f64> {
+    let run = blocks.len().div_ceil(SUM_PARTS).max(1);
+    let parts: Vec<Vec<f64>> = blocks
+        .par_chunks(run)
+        .map(|chunk| {
+            let mut sum = vec![0.0; len];
+            chunk.iter().for_each(|b| add_block(&mut sum, b));
+            sum
+        })
+        .collect();
+    let mut total = vec![0.0; len];
+    for part in parts {
+        total.iter_mut().zip(part).for_each(|(t, v)| *t += v);
+    }
+    total
 }
 
 /// Above this many parameters the normal matrix is not formed: steps come from
