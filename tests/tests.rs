@@ -2,6 +2,7 @@
 
 mod cli;
 mod common;
+mod corpus;
 mod fit;
 mod hard_cases;
 mod observe;

@@ -110,7 +110,8 @@ impl Dataset {
     /// Loads `dir`, checking every annotation file against its camera.
     pub fn load(dir: &Path) -> Result<Self> {
         let project = Project::read_in(dir)?;
-        let model = colmap::read(&colmap::find_model_dir(dir)?)?;
+        let model_dir = colmap::find_model_dir(dir)?;
+        let model = colmap::read(&model_dir)?;
         let mesh = read_mesh(&find_mesh(dir)?)?;
         let bvh = Bvh::new(&mesh);
         let read_set = |name: &str| -> Result<Option<ControlSet>> {
@@ -125,6 +126,18 @@ impl Dataset {
                 continue;
             };
             let relative = crate::io::checked_relative(&image.name, "images.txt")?;
+            let image_path = dir.join("images").join(&relative);
+            if !image_path.is_file() {
+                return Err(InputError::new(
+                    model_dir.join("images.txt"),
+                    format!("IMAGE_ID {}", image.id),
+                    format!(
+                        "expected the photograph {} that NAME names, found no such file",
+                        image_path.display()
+                    ),
+                )
+                .into());
+            }
             let annotation_path = annotation_file(dir, &image.name);
             let (strokes, masks) = match &annotation_path {
                 Some(path) => {
@@ -150,7 +163,7 @@ impl Dataset {
             photos.push(Photo {
                 name: image.name.clone(),
                 camera,
-                image_path: dir.join("images").join(relative),
+                image_path,
                 annotation_path,
                 strokes,
                 masks,
