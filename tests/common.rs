@@ -159,3 +159,10 @@ pub fn simulate(scene: &std::path::Path, out: &std::path::Path) {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// Three sine points with all three angles turned, far from the default start (the roll
+/// rx is unseen by a sine; ry and rz 20° to 130° from 0), neighbours 35° to 60° apart.
+pub const TURNED: &str = r#"{"order": 2, "control_points": [
+  {"position": [1, 0, 0], "texture": "sine", "rotation": [40, 30, 100], "scale": [0.4, 1, 1], "colour1": [0.9, 0.88, 0.85], "colour2": [0.25, 0.25, 0.3]},
+  {"position": [-0.5, 0.87, 0], "texture": "sine", "rotation": [-70, 60, 130], "scale": [0.35, 1, 1], "colour1": [0.85, 0.85, 0.8], "colour2": [0.2, 0.22, 0.2]},
+  {"position": [-0.5, -0.87, 0.2], "texture": "sine", "rotation": [120, 20, 70], "scale": [0.45, 1, 1], "colour1": [0.8, 0.82, 0.85], "colour2": [0.3, 0.2, 0.2]}]}"#;

@@ -5,6 +5,7 @@ mod common;
 mod corpus;
 mod fit;
 mod hard_cases;
+mod hard_fits;
 mod observe;
 mod properties;
 mod ray_casting;

@@ -81,6 +81,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         start: x0.clone(),
         neighbours: Vec::new(),
         photometric: None,
+        ties: Vec::new(),
     };
     let start_cost = crate::fit::lm::NormalEquations::cost(&problem, &x0)
         .map_err(|e| Error::Failed(e.to_string()))?;

@@ -67,16 +67,26 @@ fn trace(m: &DMat3) -> f64 {
 /// stroke tangents, and from the whole strokes with the tangents (empty where too few
 /// strokes are near). The rotation of each point is set from its first candidate, the
 /// roll about the normal kept.
-pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> Vec<Vec<DVec3>> {
+pub fn initialise_normals(
+    set: &mut ControlSet,
+    observations: &Observations,
+    leader: &[usize],
+) -> Vec<Vec<DVec3>> {
     let n = observations.control_points;
-    // The point a sample is nearest to (by weight), if it weighs enough, and w⁴.
+    // The point a sample is nearest to (by weight, coincident points as one: `leader[j]`
+    // is the first point at j's position), if it weighs enough, and w⁴.
     let nearest = |row: super::weights::Row| -> Option<(usize, f64)> {
         let (points, weights, _) = row;
-        let (k, w) = weights
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))?;
-        (*w >= NORMAL_MIN_WEIGHT).then(|| (points[k] as usize, w.powi(4)))
+        let mut groups: Vec<(usize, f64)> = Vec::with_capacity(points.len());
+        for (&j, w) in points.iter().zip(weights) {
+            let l = leader[j as usize];
+            match groups.iter_mut().find(|g| g.0 == l) {
+                Some(g) => g.1 += w,
+                None => groups.push((l, *w)),
+            }
+        }
+        let (j, w) = groups.into_iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+        (w >= NORMAL_MIN_WEIGHT).then(|| (j, w.powi(4)))
     };
     let mut tangents = vec![DMat3::ZERO; n];
     let mut strokes = vec![DMat3::ZERO; n];
@@ -154,6 +164,13 @@ pub fn initialise_normals(set: &mut ControlSet, observations: &Observations) -> 
             point.rotation[2] = rz.to_degrees();
         }
         out.push(candidates);
+    }
+    // Coincident points start as their leader.
+    for j in 0..n {
+        if leader[j] != j {
+            set.control_points[j].rotation = set.control_points[leader[j]].rotation;
+            out[j] = out[leader[j]].clone();
+        }
     }
     out
 }

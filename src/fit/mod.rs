@@ -725,6 +725,7 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         start: Layout::for_texture(&[FitField::Rotation], points, kind).pack(set),
         neighbours: Vec::new(),
         photometric: None,
+        ties: Vec::new(),
     };
     let x = problem.start.clone();
     let model_directions = problem.model_directions(&x);
@@ -737,6 +738,26 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         photos,
         observations,
     })
+}
+
+/// For every control point, the first point at exactly its position (itself if none).
+fn coincident_leaders(set: &ControlSet) -> Vec<usize> {
+    let position = |j: usize| set.control_points[j].position;
+    let mut order: Vec<usize> = (0..set.control_points.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (pa, pb) = (position(a), position(b));
+        (0..3)
+            .map(|c| pa[c].total_cmp(&pb[c]))
+            .find(|o| o.is_ne())
+            .unwrap_or(a.cmp(&b))
+    });
+    let mut leader: Vec<usize> = (0..order.len()).collect();
+    for pair in order.windows(2) {
+        if position(pair[0]) == position(pair[1]) {
+            leader[pair[1]] = leader[pair[0]];
+        }
+    }
+    leader
 }
 
 /// Rounds of the pixel stage at most: geometry with the palette held, then the palette.
@@ -872,11 +893,19 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         kind,
         TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes
     );
+    // Coincident points: each tied to the first at its position.
+    let leader = coincident_leaders(&set);
+    let ties: Vec<(usize, usize)> = leader
+        .iter()
+        .enumerate()
+        .filter(|(j, l)| *j != **l)
+        .map(|(j, l)| (*l, j))
+        .collect();
     // Which points the strokes see (the others keep their start through every search).
     let mut seen = vec![true; set.control_points.len()];
     let mut normal_candidates = vec![Vec::new(); set.control_points.len()];
     if planar && has(FitField::Rotation) && solver.global_start {
-        normal_candidates = init::initialise_normals(&mut set, &observations);
+        normal_candidates = init::initialise_normals(&mut set, &observations, &leader);
         seen = normal_candidates.iter().map(|c| !c.is_empty()).collect();
     }
     stages.push(StageSummary {
@@ -926,6 +955,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             start,
             neighbours: neighbours.clone(),
             photometric: None,
+            ties: ties.clone(),
         }
     };
     let points = set.control_points.len();

@@ -272,7 +272,15 @@ pub struct GeometricProblem<'a> {
     pub neighbours: Vec<(usize, usize)>,
     /// Photograph pixels, when the stage fits the geometry to them too.
     pub photometric: Option<Photometric<'a>>,
+    /// Pairs of coincident control points: no observation can tell them apart, so every
+    /// parameter of the one is tied to the same of the other (weight [`TIE_WEIGHT`]).
+    pub ties: Vec<(usize, usize)>,
 }
+
+/// Weight of the ties between coincident control points, per squared radian, squared
+/// log-scale or squared mesh unit: stiff enough to hold them together, soft enough to
+/// keep the normal equations well conditioned.
+pub const TIE_WEIGHT: f64 = 1e4;
 
 /// Residual blocks of one sample or stroke: residuals, the parameter columns their
 /// Jacobian touches, its rows over those columns (row-major) and the block's robust cost.
@@ -581,10 +589,14 @@ impl GeometricProblem<'_> {
                 });
             }
         }
-        if s.smoothness_weight > 0.0 {
-            // Every parameter of a point against the same of each neighbour.
-            let root = s.smoothness_weight.sqrt();
-            for &(a, b) in &self.neighbours {
+        let pairs = [
+            (s.smoothness_weight, &self.neighbours),
+            (TIE_WEIGHT, &self.ties),
+        ];
+        for (weight, pairs) in pairs.into_iter().filter(|(w, p)| *w > 0.0 && !p.is_empty()) {
+            // Every parameter of a point against the same of the other.
+            let root = weight.sqrt();
+            for &(a, b) in pairs {
                 for k in 0..per_point {
                     let (ia, ib) = (a * per_point + k, b * per_point + k);
                     let r = root * (x[ia] - x[ib]);
