@@ -186,42 +186,18 @@ pub fn solve_colours(
     }
     let mut rms = 0.0;
     for _pass in 0..4 {
-        let mut a = nalgebra::DMatrix::<f64>::zeros(k, k);
-        let mut b = nalgebra::DMatrix::<f64>::zeros(k, 3);
-        for (((design, known), s), r) in rows.iter().zip(samples).zip(&robust) {
-            for &(p, dp) in design {
-                for &(q, dq) in design {
-                    a[(p, q)] += r * dp * dq;
-                }
-                for c in 0..3 {
-                    b[(p, c)] += r * dp * (s.observed[c] - known[c]);
-                }
-            }
-        }
-        // A tiny ridge towards the start keeps colours no pixel sees where they were.
-        let trace: f64 = (0..k)
-            .map(|p| a[(p, p)])
-            .sum::<f64>()
-            .max(f64::MIN_POSITIVE);
-        let ridge = 1e-9 * trace / k.max(1) as f64;
-        for j in 0..n {
-            for (palette, start) in [(1, start1[j]), (2, start2[j])] {
-                if let Some(p) = index(palette, j) {
-                    a[(p, p)] += ridge;
-                    for c in 0..3 {
-                        b[(p, c)] += ridge * start[c];
-                    }
-                }
-            }
-        }
-        let Some(cholesky) = a.clone().cholesky() else {
-            break;
+        let (x, inverse_diagonal) = if k <= DENSE_UNKNOWNS {
+            let Some(dense) = solve_dense(&rows, samples, &robust, k, n, &index, start1, start2)
+            else {
+                break;
+            };
+            dense
+        } else {
+            solve_iterative(&rows, samples, &robust, k, n, &index, start1, start2)
         };
-        let x = cholesky.solve(&b);
         for (p, value) in solution.iter_mut().enumerate() {
-            *value = [x[(p, 0)], x[(p, 1)], x[(p, 2)]];
+            *value = x[p];
         }
-        let inverse = cholesky.inverse();
         // Residuals, their robust scale and the Huber weights of the next pass.
         let residuals: Vec<f64> = rows
             .iter()
@@ -249,7 +225,7 @@ pub fn solve_colours(
         rms = (weighted / used.max(1.0)).sqrt();
         let dof = (samples.len() as f64 - k as f64).max(1.0);
         for (p, c) in covariance_diagonal.iter_mut().enumerate() {
-            *c = inverse[(p, p)] * weighted / dof;
+            *c = inverse_diagonal[p] * weighted / dof;
         }
     }
     let mut fit = ColourFit {
@@ -282,10 +258,211 @@ pub fn solve_colours(
     fit
 }
 
+/// Unknowns above which the colours are solved by conjugate gradients instead of a dense
+/// Cholesky factorisation (whose matrix would take k² doubles).
+const DENSE_UNKNOWNS: usize = 2000;
+
+/// A tiny ridge towards the start keeps colours no pixel sees where they were: this share
+/// of the mean diagonal.
+const RIDGE: f64 = 1e-9;
+
+/// The unknown of palette 1 or 2 of point j, if it is one.
+type Index<'a> = &'a dyn Fn(usize, usize) -> Option<usize>;
+
+/// The right-hand sides `Σ r d (observed − known)` per unknown and channel, and the ridge's
+/// pull towards the start added to them, for ridge weight `ridge`.
+#[allow(clippy::too_many_arguments)]
+fn right_hand_sides(
+    rows: &[DesignRow],
+    samples: &[ColourSample],
+    robust: &[f64],
+    k: usize,
+    n: usize,
+    index: Index,
+    start: (&[[f64; 3]], &[[f64; 3]]),
+    ridge: f64,
+) -> Vec<[f64; 3]> {
+    let mut b = vec![[0.0; 3]; k];
+    for (((design, known), s), r) in rows.iter().zip(samples).zip(robust) {
+        for &(p, dp) in design {
+            for c in 0..3 {
+                b[p][c] += r * dp * (s.observed[c] - known[c]);
+            }
+        }
+    }
+    for j in 0..n {
+        for (palette, colour) in [(1, start.0[j]), (2, start.1[j])] {
+            if let Some(p) = index(palette, j) {
+                (0..3).for_each(|c| b[p][c] += ridge * colour[c]);
+            }
+        }
+    }
+    b
+}
+
+/// One weighted least-squares solve by a dense Cholesky factorisation: the solution per
+/// unknown and the diagonal of the inverse normal matrix (`None` if not positive definite).
+#[allow(clippy::too_many_arguments)]
+fn solve_dense(
+    rows: &[DesignRow],
+    samples: &[ColourSample],
+    robust: &[f64],
+    k: usize,
+    n: usize,
+    index: Index,
+    start1: &[[f64; 3]],
+    start2: &[[f64; 3]],
+) -> Option<(Vec<[f64; 3]>, Vec<f64>)> {
+    let mut a = nalgebra::DMatrix::<f64>::zeros(k, k);
+    for ((design, _), r) in rows.iter().zip(robust) {
+        for &(p, dp) in design {
+            for &(q, dq) in design {
+                a[(p, q)] += r * dp * dq;
+            }
+        }
+    }
+    let trace: f64 = (0..k)
+        .map(|p| a[(p, p)])
+        .sum::<f64>()
+        .max(f64::MIN_POSITIVE);
+    let ridge = RIDGE * trace / k.max(1) as f64;
+    for p in 0..k {
+        a[(p, p)] += ridge;
+    }
+    let b = right_hand_sides(rows, samples, robust, k, n, index, (start1, start2), ridge);
+    let cholesky = a.cholesky()?;
+    let rhs = nalgebra::DMatrix::from_fn(k, 3, |p, c| b[p][c]);
+    let x = cholesky.solve(&rhs);
+    let inverse = cholesky.inverse();
+    Some((
+        (0..k).map(|p| [x[(p, 0)], x[(p, 1)], x[(p, 2)]]).collect(),
+        (0..k).map(|p| inverse[(p, p)]).collect(),
+    ))
+}
+
+/// One weighted least-squares solve by conjugate gradients on the sparse rows, Jacobi
+/// preconditioned, to a relative residual of 1e-10 (at most 500 iterations per channel):
+/// the solution and, for the uncertainties, the inverse of the normal matrix's diagonal
+/// (which ignores correlations between neighbouring points).
+#[allow(clippy::too_many_arguments)]
+fn solve_iterative(
+    rows: &[DesignRow],
+    samples: &[ColourSample],
+    robust: &[f64],
+    k: usize,
+    n: usize,
+    index: Index,
+    start1: &[[f64; 3]],
+    start2: &[[f64; 3]],
+) -> (Vec<[f64; 3]>, Vec<f64>) {
+    let mut diagonal = vec![0.0; k];
+    for ((design, _), r) in rows.iter().zip(robust) {
+        for &(p, dp) in design {
+            diagonal[p] += r * dp * dp;
+        }
+    }
+    let trace: f64 = diagonal.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+    let ridge = RIDGE * trace / k.max(1) as f64;
+    diagonal.iter_mut().for_each(|d| *d += ridge);
+    let b = right_hand_sides(rows, samples, robust, k, n, index, (start1, start2), ridge);
+    // A v = Σ_rows r d (d · v) + ridge v, summed in row order (the same bits on any
+    // number of threads).
+    let apply = |v: &[f64]| -> Vec<f64> {
+        let mut out: Vec<f64> = v.iter().map(|x| ridge * x).collect();
+        for ((design, _), r) in rows.iter().zip(robust) {
+            let dv: f64 = design.iter().map(|&(p, d)| d * v[p]).sum();
+            for &(p, d) in design {
+                out[p] += r * d * dv;
+            }
+        }
+        out
+    };
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut x = vec![[0.0; 3]; k];
+    for c in 0..3 {
+        let rhs: Vec<f64> = b.iter().map(|v| v[c]).collect();
+        let norm = dot(&rhs, &rhs).sqrt();
+        let mut xc = vec![0.0; k];
+        let mut r = rhs.clone();
+        let mut z: Vec<f64> = r.iter().zip(&diagonal).map(|(r, d)| r / d).collect();
+        let mut p = z.clone();
+        let mut rz = dot(&r, &z);
+        for _ in 0..500 {
+            if dot(&r, &r).sqrt() <= 1e-10 * norm || rz <= 0.0 {
+                break;
+            }
+            let ap = apply(&p);
+            let alpha = rz / dot(&p, &ap);
+            if !alpha.is_finite() {
+                break;
+            }
+            xc.iter_mut().zip(&p).for_each(|(x, p)| *x += alpha * p);
+            r.iter_mut().zip(&ap).for_each(|(r, a)| *r -= alpha * a);
+            z = r.iter().zip(&diagonal).map(|(r, d)| r / d).collect();
+            let next = dot(&r, &z);
+            let beta = next / rz;
+            rz = next;
+            p.iter_mut().zip(&z).for_each(|(p, z)| *p = z + beta * *p);
+        }
+        for (value, v) in x.iter_mut().zip(xc) {
+            value[c] = v;
+        }
+    }
+    (x, diagonal.iter().map(|d| 1.0 / d).collect())
+}
+
 /// A linear standard deviation at linear value `v` in sRGB units (first order).
 pub fn srgb_sigma(v: f64, sigma: f64) -> f64 {
     let h = 1e-4;
     let slope = (linear_to_srgb((v + h).min(1.0)) - linear_to_srgb((v - h).max(0.0)))
         / ((v + h).min(1.0) - (v - h).max(0.0));
     slope * sigma
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn conjugate_gradients_give_the_dense_solution() {
+        // 30 points, each pixel weighing on three neighbouring points' two palettes.
+        let n = 30;
+        let k = 2 * n;
+        let index = |palette: usize, j: usize| Some(2 * j + palette - 1);
+        let mut rows = Vec::new();
+        let mut samples = Vec::new();
+        for i in 0..2000 {
+            let j = i % (n - 2);
+            let v = 0.5 + 0.45 * (i as f64 * 0.37).sin();
+            let a = 0.2 * (i as f64 * 0.23).sin();
+            let w = [0.5 + a, 0.3 - a / 2.0, 0.2 - a / 2.0];
+            let design: Vec<(usize, f64)> = (0..3)
+                .flat_map(|e| [(2 * (j + e), (1.0 - v) * w[e]), (2 * (j + e) + 1, v * w[e])])
+                .collect();
+            rows.push((design, [0.0; 3]));
+            let c = (i as f64 * 0.11).cos();
+            samples.push(ColourSample {
+                photo: 0,
+                pixel: DVec2::ZERO,
+                position: DVec3::ZERO,
+                shading: 1.0,
+                observed: [0.4 + 0.1 * c, 0.5 - 0.2 * c, 0.3],
+            });
+        }
+        let robust = vec![1.0; rows.len()];
+        let start = vec![[0.5; 3]; n];
+        let (dense, dense_inverse) =
+            solve_dense(&rows, &samples, &robust, k, n, &index, &start, &start).unwrap();
+        let (iterative, diagonal_inverse) =
+            solve_iterative(&rows, &samples, &robust, k, n, &index, &start, &start);
+        for (a, b) in dense.iter().zip(&iterative) {
+            for c in 0..3 {
+                assert!((a[c] - b[c]).abs() < 1e-7, "{a:?} {b:?}");
+            }
+        }
+        // 1/A_pp never exceeds (A⁻¹)_pp: the diagonal uncertainties are a lower bound.
+        for (d, i) in diagonal_inverse.iter().zip(&dense_inverse) {
+            assert!(*d <= i * (1.0 + 1e-9) && *d > 0.0);
+        }
+    }
 }
