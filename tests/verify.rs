@@ -289,6 +289,24 @@ fn verify_reads_the_fit_summary_beside_the_set_and_rejects_bad_input() {
     std::fs::write(&one_path, one.to_json()).unwrap();
     let m = verify(&data, &one_path, &out);
     assert!(m["against_truth"].is_null() && m["fit"].is_null());
+
+    // The dataset is never an output: its controls.json is an input.
+    let before = std::fs::read(data.join("controls.json")).unwrap();
+    for command in ["run", "fit"] {
+        let o = Command::new(TCF)
+            .args([
+                command.as_ref(),
+                data.as_os_str(),
+                "-o".as_ref(),
+                data.as_os_str(),
+            ])
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(e.contains("-o") && e.contains("input folder"), "{e}");
+    }
+    assert_eq!(std::fs::read(data.join("controls.json")).unwrap(), before);
 }
 
 /// `value` without the wall times, which no two runs share.

@@ -150,8 +150,12 @@ impl Photograph {
 /// Reads a PNG or JPEG photograph (any bit depth or channel layout, converted to 8-bit RGB),
 /// naming the file in errors.
 pub fn read_photograph(path: &Path) -> Result<Photograph> {
-    let bytes = crate::io::read_bytes(path)?;
-    let decoded = image::load_from_memory(&bytes).map_err(|e| {
+    Ok(decode_photograph(&crate::io::read_bytes(path)?, path)?)
+}
+
+/// Decodes the bytes of a PNG or JPEG photograph read from `path` (named in errors).
+pub fn decode_photograph(bytes: &[u8], path: &Path) -> std::result::Result<Photograph, InputError> {
+    let decoded = image::load_from_memory(bytes).map_err(|e| {
         InputError::new(
             path,
             "image data",

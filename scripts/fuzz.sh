@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Fuzzes every reader with cargo-fuzz (libFuzzer), each for a bounded time:
+#
+#   scripts/fuzz.sh [SECONDS] [TARGET...]      # default 600 s each, every target
+#
+# Targets (fuzz/fuzz_targets/): obj, ply, colmap, labelme, control_set, project,
+# photograph, points. Each starts from the broken files of tests/corpus and, where
+# ../shared/data/real is present, the real files there. cargo-fuzz needs nightly
+# features; RUSTC_BOOTSTRAP=1 lets the stable toolchain build them. Install it once with
+# `cargo install cargo-fuzz`. A crash is saved under fuzz/artifacts/<target>/: copy it to
+# tests/fuzz_regressions/<target>/ so that `cargo test` keeps it fixed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seconds=${1:-600}
+shift || true
+targets=("$@")
+if [ ${#targets[@]} -eq 0 ]; then
+    targets=(obj ply colmap labelme control_set project photograph points)
+fi
+real=../shared/data/real
+seed() {
+    local target=$1
+    shift
+    mkdir -p "fuzz/corpus/$target"
+    for pattern in "$@"; do
+        for f in $pattern; do
+            # Seeds larger than 1 MB slow libFuzzer down more than they teach it.
+            if [ -f "$f" ] && [ "$(stat -c %s "$f")" -le 1048576 ]; then
+                cp "$f" "fuzz/corpus/$target/$(echo "$f" | tr '/' '_')"
+            fi
+        done
+    done
+}
+seed obj 'tests/corpus/obj/*' "$real/*/*.obj"
+seed ply 'tests/corpus/ply/*' "$real/*/*.ply"
+seed colmap 'tests/corpus/cameras/*' 'tests/corpus/images/*' "$real/*/sparse/*.txt" "$real/*/sparse/*/*.txt"
+seed labelme 'tests/corpus/labelme/*' "$real/labelme_examples/*/*.json" "$real/labelme_examples/*/*/*.json"
+seed control_set 'tests/corpus/controls/*' 'data/examples/*.json' 'data/scenes/*/controls.json'
+seed project 'tests/corpus/project/*' 'data/scenes/*/project.json'
+seed photograph 'tests/corpus/photographs/*' 'docs/figures/*.png' "$real/*/*.jpg" "$real/*/images/*"
+export RUSTC_BOOTSTRAP=1
+for target in "${targets[@]}"; do
+    echo "== $target: $seconds s"
+    (cd fuzz && cargo fuzz run -O "$target" -- -max_total_time="$seconds" -rss_limit_mb=4096 \
+        -print_final_stats=1 2>&1 | grep -E "^(Done|stat::number_of_executed_units|==[0-9]+==|SUMMARY|artifact_prefix|Test unit written)" || true)
+done
+if compgen -G "fuzz/artifacts/*/*" > /dev/null; then
+    echo "crashes found:"
+    ls fuzz/artifacts/*/*
+    exit 1
+fi
+echo "nothing found"
