@@ -531,7 +531,7 @@ fn bad_requests_exit_2_before_writing() {
     occluded_scene(dir.path(), "{}", "png");
     let result = run(dir.path());
     assert_eq!(result.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&result.stderr).contains("other than the scene folder"));
+    assert!(String::from_utf8_lossy(&result.stderr).contains("other than the input folder"));
 }
 
 #[test]

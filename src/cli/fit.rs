@@ -118,7 +118,7 @@ pub fn fit_and_write(
 
 /// Runs `tcf fit`.
 pub fn run(args: &FitArgs) -> Result<()> {
-    super::check_output(&args.dataset, &args.output)?;
+    crate::io::check_output(&args.dataset, &args.output)?;
     let dataset = Dataset::load(&args.dataset)?;
     let outcome = fit_and_write(&dataset, &args.dataset, &args.output, args.quiet)?;
     if args.strict && !outcome.summary.converged {

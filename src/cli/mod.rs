@@ -141,27 +141,6 @@ impl PatternArgs {
     }
 }
 
-/// Refuses an output folder that is the input folder itself, whose files (controls.json,
-/// project.json, …) the outputs would overwrite: inputs are never written to.
-fn check_output(input: &Path, output: &Path) -> Result<()> {
-    let same = match (input.canonicalize(), output.canonicalize()) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    };
-    if same {
-        return Err(InputError::new(
-            "command line",
-            "-o",
-            format!(
-                "expected an output folder other than the input folder {} (its files are inputs)",
-                input.display()
-            ),
-        )
-        .into());
-    }
-    Ok(())
-}
-
 /// The image rows every camera of a scene renders.
 fn scene_rows(scene: &crate::render::Scene) -> u64 {
     scene

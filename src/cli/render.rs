@@ -129,7 +129,7 @@ fn write_auxiliary(path: &Path, b: &crate::render::AuxiliaryBuffers, kinds: &[Au
 
 /// Runs `tcf render`.
 pub fn run(args: &RenderArgs) -> Result<()> {
-    super::check_output(&args.scene, &args.output)?;
+    crate::io::check_output(&args.scene, &args.output)?;
     let scene = Scene::load(&args.scene, args.controls.as_deref())?;
     let outputs: Vec<PathBuf> = scene
         .model

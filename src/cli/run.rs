@@ -29,7 +29,7 @@ pub struct RunArgs {
 
 /// Runs `tcf run`.
 pub fn run(args: &RunArgs) -> Result<()> {
-    super::check_output(&args.dataset, &args.output)?;
+    crate::io::check_output(&args.dataset, &args.output)?;
     let dataset = Dataset::load(&args.dataset)?;
     let outcome = super::fit::fit_and_write(&dataset, &args.dataset, &args.output, args.quiet)?;
     let s = &outcome.summary;

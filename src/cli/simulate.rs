@@ -27,7 +27,6 @@ pub struct SimulateArgs {
 
 /// Runs `tcf simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    super::check_output(&args.scene, &args.output)?;
     let scene = Scene::load(&args.scene, None)?;
     let bar = super::rows_bar(super::scene_rows(&scene));
     bar.set_message("simulating");

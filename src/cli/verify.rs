@@ -99,7 +99,7 @@ pub fn verify_and_write(
 
 /// Runs `tcf verify`.
 pub fn run(args: &VerifyArgs) -> Result<()> {
-    super::check_output(&args.dataset, &args.output)?;
+    crate::io::check_output(&args.dataset, &args.output)?;
     let dataset = Dataset::load(&args.dataset)?;
     let set = ControlSet::read(&args.controls)?;
     let summary = args.summary.clone().or_else(|| {

@@ -10,7 +10,7 @@ pub mod points;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use crate::error::{Error, InputError, Result};
 
 /// Reads a whole file, naming it in the error.
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
@@ -34,7 +34,6 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(
     text: &str,
     file: &Path,
 ) -> std::result::Result<T, crate::error::InputError> {
-    use crate::error::InputError;
     let mut de = serde_json::Deserializer::from_str(text);
     let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let inner = e.inner();
@@ -48,6 +47,27 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(
     de.end()
         .map_err(|e| InputError::new(file, format!("line {}", e.line()), e.to_string()))?;
     Ok(value)
+}
+
+/// Refuses an output folder that is the input folder itself, whose files (controls.json,
+/// project.json, …) the outputs would overwrite: inputs are never written to.
+pub fn check_output(input: &Path, output: &Path) -> Result<()> {
+    let same = match (input.canonicalize(), output.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if same {
+        return Err(InputError::new(
+            "command line",
+            "-o",
+            format!(
+                "expected an output folder other than the input folder {} (its files are inputs)",
+                input.display()
+            ),
+        )
+        .into());
+    }
+    Ok(())
 }
 
 /// Reads a mesh by its extension: `.obj` (Wavefront) or `.ply`, case-insensitive.

@@ -156,18 +156,7 @@ pub fn simulate(
     seed: u64,
     on_row: impl Fn() + Sync,
 ) -> Result<SimulationRecord> {
-    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    };
-    if same(&scene.dir, out) {
-        return Err(InputError::new(
-            out,
-            "-o",
-            "expected an output folder other than the scene folder",
-        )
-        .into());
-    }
+    crate::io::check_output(&scene.dir, out)?;
     let project: &Project = &scene.project;
     let start_path = scene.dir.join("start.json");
     let start = if start_path.is_file() {
