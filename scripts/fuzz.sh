@@ -18,26 +18,27 @@ if [ ${#targets[@]} -eq 0 ]; then
     targets=(obj ply colmap labelme control_set project photograph points)
 fi
 real=../shared/data/real
+# seed TARGET MAX_BYTES PATTERN...: copies the files matching PATTERN of at most
+# MAX_BYTES into the target's corpus (large seeds slow libFuzzer more than they teach it).
 seed() {
-    local target=$1
-    shift
+    local target=$1 limit=$2
+    shift 2
     mkdir -p "fuzz/corpus/$target"
     for pattern in "$@"; do
         for f in $pattern; do
-            # Seeds larger than 1 MB slow libFuzzer down more than they teach it.
-            if [ -f "$f" ] && [ "$(stat -c %s "$f")" -le 1048576 ]; then
+            if [ -f "$f" ] && [ "$(stat -c %s "$f")" -le "$limit" ]; then
                 cp "$f" "fuzz/corpus/$target/$(echo "$f" | tr '/' '_')"
             fi
         done
     done
 }
-seed obj 'tests/corpus/obj/*' "$real/*/*.obj"
-seed ply 'tests/corpus/ply/*' "$real/*/*.ply"
-seed colmap 'tests/corpus/cameras/*' 'tests/corpus/images/*' "$real/*/sparse/*.txt" "$real/*/sparse/*/*.txt"
-seed labelme 'tests/corpus/labelme/*' "$real/labelme_examples/*/*.json" "$real/labelme_examples/*/*/*.json"
-seed control_set 'tests/corpus/controls/*' 'data/examples/*.json' 'data/scenes/*/controls.json'
-seed project 'tests/corpus/project/*' 'data/scenes/*/project.json'
-seed photograph 'tests/corpus/photographs/*' 'docs/figures/*.png' "$real/*/*.jpg" "$real/*/images/*"
+seed obj 262144 'tests/corpus/obj/*' "$real/*/*.obj"
+seed ply 262144 'tests/corpus/ply/*' "$real/*/*.ply"
+seed colmap 65536 'tests/corpus/cameras/*' 'tests/corpus/images/*' "$real/*/sparse/*.txt" "$real/*/sparse/*/*.txt"
+seed labelme 65536 'tests/corpus/labelme/*' "$real/labelme_examples/*/*.json" "$real/labelme_examples/*/*/*.json"
+seed control_set 65536 'tests/corpus/controls/*' 'data/examples/*.json' 'data/scenes/*/controls.json'
+seed project 65536 'tests/corpus/project/*' 'data/scenes/*/project.json'
+seed photograph 16384 'tests/corpus/photographs/*' 'docs/figures/*.png' "$real/*/*.jpg" "$real/*/images/*"
 export RUSTC_BOOTSTRAP=1
 for target in "${targets[@]}"; do
     echo "== $target: $seconds s"
