@@ -283,3 +283,25 @@ fn a_camera_inside_the_mesh_sees_the_inside_and_the_fit_stays_sound() {
     let photos = summary["photos"].as_array().unwrap();
     assert!(photos[3]["direction_deg"]["count"].as_u64().unwrap() > 20);
 }
+
+#[test]
+fn samples_seen_too_obliquely_are_dropped_counted_and_the_rest_fit() {
+    let dir = tempfile::tempdir().unwrap();
+    // Samples more than 55° from the normal count as grazing here (75° by default), so
+    // many of the strokes near the silhouette are dropped.
+    sphere_scene(
+        dir.path(),
+        TURNED,
+        r#"{"annotations": {"jitter_px": 0.3, "max_strokes": 40}, "solver": {"max_view_angle_deg": 55}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (fitted, summary) = fit(&data, &dir.path().join("fit"));
+    assert_finite(&fitted);
+    let observations = &summary["observations"];
+    let grazing = observations["dropped"]["grazing"].as_u64().unwrap();
+    let used = observations["direction_samples"].as_u64().unwrap();
+    assert!(grazing > 20 && used > 50, "{observations}");
+    let truth = ControlSet::read(&data.join("truth.json")).unwrap();
+    assert!(median_axis_error(&truth, &fitted) <= 2.0, "{summary}");
+}
