@@ -305,3 +305,57 @@ fn samples_seen_too_obliquely_are_dropped_counted_and_the_rest_fit() {
     let truth = ControlSet::read(&data.join("truth.json")).unwrap();
     assert!(median_axis_error(&truth, &fitted) <= 2.0, "{summary}");
 }
+
+#[test]
+fn two_thousand_control_points_fit_sparse_and_say_which_nothing_sees() {
+    // Points on the sphere (a Fibonacci lattice), far more than the strokes can tell
+    // apart; the weights are cut to the 8 nearest, so the normal matrix and the colours
+    // are solved matrix-free.
+    let n = 2000;
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let points: Vec<String> = (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (f64::from(i) + 0.5) / f64::from(n);
+            let r = (1.0 - z * z).sqrt();
+            let a = golden * f64::from(i);
+            format!(
+                r#"{{"position": [{}, {}, {z}], "texture": "sine", "rotation": [0, {}, {}], "scale": [0.4, 1, 1]}}"#,
+                r * a.cos(),
+                r * a.sin(),
+                20.0 * z,
+                30.0 + 10.0 * r
+            )
+        })
+        .collect();
+    let controls = format!(
+        r#"{{"order": 2, "radius": 0.1, "control_points": [{}]}}"#,
+        points.join(",")
+    );
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        &controls,
+        r#"{"fit": ["rotation", "scale", "colour1", "colour2"], "annotations": {"max_strokes": 20},
+            "solver": {"nearest": 8, "max_iterations": 5}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (fitted, summary) = fit(&data, &dir.path().join("fit"));
+    assert_finite(&fitted);
+    assert_eq!(fitted.control_points.len(), n as usize);
+    assert_eq!(summary["uncertainty"], "diagonal");
+    assert_eq!(summary["observations"]["nearest"], 8);
+    // Most points lie where no stroke is: reported, and held at their start.
+    let unobservable = summary["unobservable"].as_array().unwrap();
+    assert!(unobservable.len() > n as usize, "{}", unobservable.len());
+    let start = ControlSet::read(&data.join("controls.json")).unwrap();
+    let held = unobservable
+        .iter()
+        .filter(|u| u["field"] == "rotation" && u["component"] == 1)
+        .filter(|u| {
+            let j = u["control_point"].as_u64().unwrap() as usize;
+            fitted.control_points[j].rotation[1] == start.control_points[j].rotation[1]
+        })
+        .count();
+    assert!(held > 0);
+}

@@ -183,6 +183,11 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
             // Never trust a count beyond what the file could hold.
             positions.reserve(element.count.min(bytes.len()));
         }
+        // A binary element without properties takes no bytes, whatever its count (which
+        // would otherwise be counted through one by one, up to 2⁶⁴).
+        if format != Format::Ascii && element.properties.is_empty() {
+            continue;
+        }
         for instance in 0..element.count {
             if format == Format::Ascii {
                 body.next_ascii_line(&format!("{} {instance}", element.name))?;
@@ -473,6 +478,19 @@ mod tests {
         assert_eq!(mesh.triangles, vec![[0, 1, 2], [2, 1, 3]]);
         assert_eq!(mesh.face_normal(0), DVec3::Z);
         assert_eq!(mesh.face_normal(1), DVec3::Z);
+    }
+
+    #[test]
+    fn an_element_without_properties_takes_no_time_whatever_its_count() {
+        // Found by fuzzing: the count of an empty binary element was counted through.
+        let mut bytes = binary(false);
+        let at = bytes.windows(10).position(|w| w == b"end_header").unwrap();
+        bytes.splice(
+            at..at,
+            b"element nothing 18446744073709551615\n".iter().copied(),
+        );
+        let mesh = parse(&bytes, Path::new("m.ply")).unwrap();
+        assert_eq!(mesh.triangles.len(), 2);
     }
 
     #[test]
