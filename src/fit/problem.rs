@@ -48,6 +48,9 @@ pub const GEOMETRIC_FIELDS: [FitField; 4] = [
     FitField::Turbulence,
 ];
 
+/// Fitted scales stay within this factor of the control set's radius, either way.
+pub const SCALE_RANGE: f64 = 1e9;
+
 /// Which fields of every control point are parameters, and where.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layout {
@@ -139,13 +142,19 @@ impl Layout {
         x
     }
 
-    /// Writes the parameters into a set (degrees, scales, τ clipped at 0).
+    /// Writes the parameters into a set (degrees, scales, τ clipped at 0). Scales are kept
+    /// within [`SCALE_RANGE`] of the set's radius: a point the data barely see can find
+    /// its best in a texture stretched flat, at an infinite scale.
     pub fn unpack(&self, x: &DVector<f64>, set: &mut ControlSet) {
+        let ln_radius = set.radius.ln();
+        let ln_range = SCALE_RANGE.ln();
         for (j, p) in set.control_points.iter_mut().enumerate() {
             for (k, &local) in self.locals.iter().enumerate() {
                 let (v, c) = (x[j * self.per_point() + k], local % 3);
                 match field_of(local) {
-                    FitField::Scale => p.scale[c] = v.exp(),
+                    FitField::Scale => {
+                        p.scale[c] = v.clamp(ln_radius - ln_range, ln_radius + ln_range).exp()
+                    }
                     FitField::Rotation => p.rotation[c] = v.to_degrees(),
                     FitField::Offset => p.offset[c] = v,
                     _ => p.turbulence = v.max(0.0),
