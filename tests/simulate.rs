@@ -563,3 +563,44 @@ fn the_bundled_example_is_a_whole_dataset() {
     }
     assert!(bytes < 4_000_000, "{bytes} bytes of photographs");
 }
+
+#[test]
+fn a_simulation_killed_midway_leaves_only_whole_files() {
+    let dir = tempfile::tempdir().unwrap();
+    occluded_scene(dir.path(), r#"{"photos": {"antialiasing": 16}}"#, "png");
+    let out = dir.path().join("data");
+    for delay_ms in [150, 400] {
+        let mut child = Command::new(TCF)
+            .arg("simulate")
+            .arg(dir.path())
+            .arg("-o")
+            .arg(&out)
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        child.kill().unwrap(); // SIGKILL: no handler runs
+        child.wait().unwrap();
+        // Whatever was written is whole: every image decodes, every JSON parses.
+        if !out.exists() {
+            continue;
+        }
+        for path in files(&out) {
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            if name.ends_with(".partial") {
+                continue; // a temporary never renamed into place
+            }
+            match path.extension().and_then(|e| e.to_str()) {
+                Some("png") => {
+                    image::open(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+                }
+                Some("json") => {
+                    let text = std::fs::read_to_string(&path).unwrap();
+                    serde_json::from_str::<serde_json::Value>(&text)
+                        .unwrap_or_else(|e| panic!("{name}: {e}"));
+                }
+                _ => {}
+            }
+        }
+    }
+}
