@@ -7,8 +7,8 @@
 # photograph, points. Each starts from the broken files of tests/corpus and, where
 # ../shared/data/real is present, the real files there. cargo-fuzz needs nightly
 # features; RUSTC_BOOTSTRAP=1 lets the stable toolchain build them. Install it once with
-# `cargo install cargo-fuzz`. A crash is saved under fuzz/artifacts/<target>/: copy it to
-# tests/fuzz_regressions/<target>/ so that `cargo test` keeps it fixed.
+# `cargo install cargo-fuzz`. A crash, or an input taking over 30 s, is saved under
+# fuzz/artifacts/<target>/: fix it and keep it as a test beside the reader's own.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-600}
@@ -42,7 +42,7 @@ seed photograph 16384 'tests/corpus/photographs/*' 'docs/figures/*.png' "$real/*
 export RUSTC_BOOTSTRAP=1
 for target in "${targets[@]}"; do
     echo "== $target: $seconds s"
-    (cd fuzz && cargo fuzz run -O "$target" -- -max_total_time="$seconds" -rss_limit_mb=4096 \
+    (cd fuzz && cargo fuzz run -O "$target" -- -max_total_time="$seconds" -timeout=30 -rss_limit_mb=4096 \
         -print_final_stats=1 2>&1 | grep -E "^(Done|stat::number_of_executed_units|==[0-9]+==|SUMMARY|artifact_prefix|Test unit written)" || true)
 done
 if compgen -G "fuzz/artifacts/*/*" > /dev/null; then
