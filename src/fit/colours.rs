@@ -266,6 +266,11 @@ const DENSE_UNKNOWNS: usize = 2000;
 /// of the mean diagonal.
 const RIDGE: f64 = 1e-9;
 
+/// The ridge of a normal matrix whose diagonal is `diagonal`.
+fn ridge(diagonal: impl Iterator<Item = f64>, k: usize) -> f64 {
+    RIDGE * diagonal.sum::<f64>().max(f64::MIN_POSITIVE) / k.max(1) as f64
+}
+
 /// The unknown of palette 1 or 2 of point j, if it is one.
 type Index<'a> = &'a dyn Fn(usize, usize) -> Option<usize>;
 
@@ -321,11 +326,7 @@ fn solve_dense(
             }
         }
     }
-    let trace: f64 = (0..k)
-        .map(|p| a[(p, p)])
-        .sum::<f64>()
-        .max(f64::MIN_POSITIVE);
-    let ridge = RIDGE * trace / k.max(1) as f64;
+    let ridge = ridge((0..k).map(|p| a[(p, p)]), k);
     for p in 0..k {
         a[(p, p)] += ridge;
     }
@@ -361,8 +362,7 @@ fn solve_iterative(
             diagonal[p] += r * dp * dp;
         }
     }
-    let trace: f64 = diagonal.iter().sum::<f64>().max(f64::MIN_POSITIVE);
-    let ridge = RIDGE * trace / k.max(1) as f64;
+    let ridge = ridge(diagonal.iter().copied(), k);
     diagonal.iter_mut().for_each(|d| *d += ridge);
     let b = right_hand_sides(rows, samples, robust, k, n, index, (start1, start2), ridge);
     // A v = Σ_rows r d (d · v) + ridge v, summed in row order (the same bits on any

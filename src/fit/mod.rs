@@ -402,6 +402,35 @@ fn observability_at(problem: &GeometricProblem, x: &DVector<f64>) -> (Vec<bool>,
     }
 }
 
+/// The stages run so far, and how the iterative ones stopped.
+struct StageLog {
+    stages: Vec<StageSummary>,
+    /// Whether every iterative stage converged.
+    converged: bool,
+    /// Why the last iterative stage stopped.
+    termination: Option<Termination>,
+}
+
+impl Default for StageLog {
+    fn default() -> Self {
+        Self {
+            stages: Vec::new(),
+            converged: true,
+            termination: None,
+        }
+    }
+}
+
+impl StageLog {
+    fn push(&mut self, stage: StageSummary) {
+        if let Some(t) = stage.termination {
+            self.converged &= t.converged();
+            self.termination = Some(t);
+        }
+        self.stages.push(stage);
+    }
+}
+
 /// Runs one geometric LM stage, returning the solution and its summary.
 fn run_stage(
     name: &str,
@@ -729,7 +758,8 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
     };
     let x = problem.start.clone();
     let model_directions = problem.model_directions(&x);
-    let (directions, levels) = problem.measures(&x);
+    let directions = problem.direction_angles(&model_directions);
+    let levels = problem.level_distances(&x);
     let photos = photo_residuals(dataset, &observations, &directions, &levels, solver);
     Some(StrokeMeasures {
         directions,
@@ -885,7 +915,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let observations = Observations::new(dataset, &weighting, &sampling);
     let fields = &project.fit;
     let has = |f: FitField| fields.contains(&f);
-    let mut stages = Vec::new();
+    let mut log = StageLog::default();
 
     // 1. The global start.
     let start_clock = Instant::now();
@@ -908,7 +938,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         normal_candidates = init::initialise_normals(&mut set, &observations, &leader);
         seen = normal_candidates.iter().map(|c| !c.is_empty()).collect();
     }
-    stages.push(StageSummary {
+    log.push(StageSummary {
         name: "start".into(),
         parameters: 0,
         residuals: observations.directions.len(),
@@ -968,8 +998,6 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         );
         set = problem.set_at(&resolve_turns(&problem, &seen, &normal_candidates));
     }
-    let mut last_termination = None;
-    let mut converged = true;
     let mut last_problem_fields: Vec<FitField> = Vec::new();
     let geometric: Vec<FitField> = problem::GEOMETRIC_FIELDS
         .into_iter()
@@ -1013,12 +1041,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 control,
             )?;
             set = problem.set_at(&x);
-            if let Some(t) = summary.termination {
-                converged &= t.converged();
-                last_termination = Some(t);
-            }
             last_problem_fields = direction_fields;
-            stages.push(summary);
+            log.push(summary);
             // Periods read off the strokes, once the normals are right. Directions and free
             // levels cannot tell a vein normal from its opposite, but crests can (the sine
             // turned over puts its crests half a period away): keep the sign whose crests
@@ -1095,12 +1119,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 control,
             )?;
             set = problem.set_at(&x);
-            if let Some(t) = summary.termination {
-                converged &= t.converged();
-                last_termination = Some(t);
-            }
             last_problem_fields = fields;
-            stages.push(summary);
+            log.push(summary);
         }
     }
 
@@ -1161,11 +1181,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             set = problem.set_at(&x);
             let settled =
                 summary.start_cost - summary.end_cost <= PIXEL_ROUND_TOLERANCE * summary.start_cost;
-            if let Some(t) = summary.termination {
-                converged &= t.converged();
-                last_termination = Some(t);
-            }
-            stages.push(summary);
+            log.push(summary);
             if settled {
                 break;
             }
@@ -1350,7 +1366,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         }
         colour_rms = Some(fit.rms);
         colour_samples = fit.samples;
-        stages.push(StageSummary {
+        log.push(StageSummary {
             name: "colours".into(),
             parameters: set.control_points.len()
                 * 3
@@ -1368,14 +1384,14 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         p.uncertainty = Some(u);
     }
     if control.interrupted() {
-        converged = false;
-        last_termination = Some(Termination::Interrupted);
+        log.converged = false;
+        log.termination = Some(Termination::Interrupted);
     }
     let summary = FitSummary {
         version: SUMMARY_VERSION,
-        converged,
-        termination: last_termination,
-        stages,
+        converged: log.converged,
+        termination: log.termination,
+        stages: log.stages,
         observations: ObservationSummary {
             strokes: observations.strokes.len(),
             direction_samples: observations.directions.len(),

@@ -706,15 +706,28 @@ impl GeometricProblem<'_> {
     /// and per level sample its distance from its stroke's level set (pixels; the level
     /// as the settings say).
     pub fn measures(&self, x: &DVector<f64>) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
-        let directions = self
-            .model_directions(x)
+        (
+            self.direction_angles(&self.model_directions(x)),
+            self.level_distances(x),
+        )
+    }
+
+    /// The angle between each direction sample's stroke and `model`, the model's vein
+    /// direction there ([`Self::model_directions`]), degrees, undirected.
+    pub fn direction_angles(&self, model: &[Option<DVec2>]) -> Vec<Option<f64>> {
+        model
             .iter()
             .zip(&self.observations.directions)
             .map(|(m, sample)| {
                 let cos = m.as_ref()?.dot(sample.tangent).abs().min(1.0);
                 Some(cos.acos().to_degrees())
             })
-            .collect();
+            .collect()
+    }
+
+    /// Per level sample at `x`, its distance from its stroke's level set, pixels (the level
+    /// as the settings say).
+    pub fn level_distances(&self, x: &DVector<f64>) -> Vec<Option<f64>> {
         let set = self.set_at(x);
         let (attributes, _) = point_attributes(&set, &self.layout);
         let obs = self.observations;
@@ -752,7 +765,7 @@ impl GeometricProblem<'_> {
                 levels[i] = Some((phi - level).abs() / g);
             }
         }
-        (directions, levels)
+        levels
     }
 
     /// The model's vein direction `n × ∇φ` at each direction sample at `x`, projected into
