@@ -1,8 +1,11 @@
 //! Ray casting and rendering speed.
 //!
 //! * `build/1M`: building the BVH over a bumpy sphere of 1,000,000 triangles.
-//! * `primary/1M`: 1024 × 1024 primary rays (one per pixel, first hit) into it, in
-//!   parallel; criterion's "elem/s" is rays per second.
+//! * `primary/single`: 1024 × 1024 primary rays (one per pixel, first hit) into it, in
+//!   parallel, one ray at a time (as the fit casts them); criterion's "elem/s" is rays per
+//!   second.
+//! * `primary/packets`: the same rays row by row through `Bvh::first_hits`, which walks the
+//!   tree with 8 neighbouring rays at once (as the renderer casts them).
 //! * `render/1M`: a full 1024 × 1024 marble render of it (four control points with
 //!   turbulence, no shading), the same rays plus the TCF at every hit.
 //!
@@ -100,10 +103,23 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("primary");
     group.sample_size(10);
     group.throughput(Throughput::Elements(rays.len() as u64));
-    group.bench_function("1M", |b| {
+    group.bench_function("single", |b| {
         b.iter(|| {
             rays.par_chunks(SIZE as usize)
                 .map(|row| row.iter().filter(|r| bvh.first_hit(r).is_some()).count())
+                .sum::<usize>()
+        })
+    });
+    group.bench_function("packets", |b| {
+        b.iter(|| {
+            rays.par_chunks(SIZE as usize)
+                .map_init(
+                    || vec![None; SIZE as usize],
+                    |hits, row| {
+                        bvh.first_hits(row, hits);
+                        hits.iter().filter(|h| h.is_some()).count()
+                    },
+                )
                 .sum::<usize>()
         })
     });

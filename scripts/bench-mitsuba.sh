@@ -15,7 +15,7 @@ if [ -z "$llvm" ]; then
   echo "libllvm19 is needed: apt-get install libllvm19" >&2
   exit 1
 fi
-ours=$(cargo bench --bench ray_cast -- primary 2>/dev/null | awk '/thrpt:/ {print $4, $5; exit}')
+ours=$(cargo bench --bench ray_cast -- primary/packets 2>/dev/null | awk '/thrpt:/ {print $4, $5; exit}')
 theirs=$(DRJIT_LIBLLVM_PATH="$llvm" "$venv/bin/python" scripts/peers/mitsuba_rays.py | awk '{print $2}')
 python3 - "$ours" "$theirs" <<'PY'
 import sys

@@ -3,8 +3,16 @@
 //! JCGT 2013), all in f64 so that meshes in large world coordinates need no re-centring.
 //!
 //! Written here rather than taken from a crate: the maintained BVH crates for glam work in
-//! f32 (precision loss on georeferenced meshes) and leave the triangle test to the caller;
-//! a compact f64 tree with the watertight test built in is about the same amount of code.
+//! f32 throughout (precision loss on georeferenced meshes) and leave the triangle test to the
+//! caller; a compact tree with the watertight test built in is about the same amount of code.
+//!
+//! The traversal boxes alone are stored in f32, so an interior node with both children's
+//! boxes fills one 64-byte cache line: they live in a frame normalised to the root box
+//! (`(p − centre) / largest extent`), rounded outward and widened by [`PAD`]. A ray is
+//! clipped to the root box in f64 before it enters that frame, so its f32 origin lies within
+//! the box and its rounding (about 1e-7 of the extent, plus 1e-16 of the camera's distance
+//! in extents) stays far below the padding: the f32 boxes never cull a triangle the f64 test
+//! would hit, for cameras up to about 1e10 extents away. Triangles and their test stay f64.
 
 use glam::DVec3;
 
@@ -18,6 +26,8 @@ const LEAF_SIZE: usize = 2;
 const TRAVERSAL_COST: f64 = 1.0;
 /// Deepest tree the traversal stack holds; building stops splitting before it.
 const MAX_DEPTH: usize = 60;
+/// Outward padding of the f32 traversal boxes, in units of the root box's largest extent.
+const PAD: f32 = 1.0 / 65536.0;
 
 /// An axis-aligned box.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,11 +78,49 @@ struct Child {
     count: u32,
 }
 
-/// An interior node for traversal: both children's boxes are stored here, so one fetch
-/// tests both and only boxes that the ray enters are followed.
+/// An interior node for traversal: both children's boxes are stored here (f32, in the
+/// root-normalised frame, `[axis][child]`), so one cache line tests both and only boxes that
+/// the ray enters are followed. Child `c` is a leaf of `count[c]` triangles from `index[c]`
+/// in tree order, or (`count[c] == 0`) the interior node `index[c]`.
 #[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
 struct Inner {
-    children: [Child; 2],
+    lo: [[f32; 2]; 3],
+    hi: [[f32; 2]; 3],
+    index: [u32; 2],
+    count: [u32; 2],
+}
+
+/// The map from mesh units into the frame of the f32 boxes: `(p − centre) · scale`.
+#[derive(Debug, Clone, Copy)]
+struct Frame {
+    centre: DVec3,
+    scale: f64,
+}
+
+impl Frame {
+    fn of(root: &Aabb) -> Self {
+        let extent = (root.max - root.min).max_element();
+        let scale = if extent.is_finite() && extent > 0.0 {
+            1.0 / extent
+        } else {
+            1.0
+        };
+        Self {
+            centre: (root.min + root.max) * 0.5,
+            scale,
+        }
+    }
+
+    /// A box in the frame, widened by [`PAD`] (which covers the rounding to f32).
+    fn padded(&self, b: &Aabb) -> ([f32; 3], [f32; 3]) {
+        let lo = (b.min - self.centre) * self.scale;
+        let hi = (b.max - self.centre) * self.scale;
+        (
+            [0, 1, 2].map(|a| lo[a] as f32 - PAD),
+            [0, 1, 2].map(|a| hi[a] as f32 + PAD),
+        )
+    }
 }
 
 /// A ray hit.
@@ -103,6 +151,7 @@ pub struct Ray {
 #[derive(Debug, Clone)]
 pub struct Bvh {
     root: Child,
+    frame: Frame,
     inner: Vec<Inner>,
     /// Triangle corners in tree order.
     corners: Vec<[DVec3; 3]>,
@@ -165,6 +214,7 @@ impl Bvh {
         build(&mut nodes, &mut order, 0, &boxes, &centroids, 0);
         let corners = order.iter().map(|&t| mesh.corners(t as usize)).collect();
         let mut inner = Vec::with_capacity(nodes.len() / 2);
+        let frame = Frame::of(&nodes[0].bounds);
         let root = if n == 0 {
             Child {
                 bounds: Aabb::EMPTY,
@@ -172,10 +222,11 @@ impl Bvh {
                 count: 0,
             }
         } else {
-            flatten(&nodes, 0, &mut inner)
+            flatten(&nodes, 0, &frame, &mut inner)
         };
         Self {
             root,
+            frame,
             inner,
             corners,
             ids: order,
@@ -200,6 +251,19 @@ impl Bvh {
         best
     }
 
+    /// The nearest hit along each ray, into `hits` (of the same length): the same hits as
+    /// [`Bvh::first_hit`] ray by ray, found faster for coherent rays (neighbouring pixels)
+    /// by walking the tree with [`PACKET`] rays at once.
+    ///
+    /// # Panics
+    /// If `hits` and `rays` differ in length.
+    pub fn first_hits(&self, rays: &[Ray], hits: &mut [Option<Hit>]) {
+        assert_eq!(rays.len(), hits.len(), "one hit slot per ray");
+        for (rays, hits) in rays.chunks(PACKET).zip(hits.chunks_mut(PACKET)) {
+            packet_first_hits(self, rays, hits);
+        }
+    }
+
     /// Whether anything lies along the ray within `(t_min, t_max)` (for shadow rays).
     pub fn any_hit(&self, ray: &Ray) -> bool {
         let mut found = false;
@@ -221,8 +285,8 @@ impl Bvh {
         let negative = [inv.x < 0.0, inv.y < 0.0, inv.z < 0.0];
         let mut t_max = ray.t_max;
         // Visits a leaf's triangles; true when the visitor asks to stop.
-        let mut leaf = |child: &Child, t_max: &mut f64| {
-            for i in child.index..child.index + child.count {
+        let mut leaf = |index: u32, count: u32, t_max: &mut f64| {
+            for i in index..index + count {
                 let (stop, t) = visit(self, i as usize, &shear, *t_max);
                 *t_max = t;
                 if stop {
@@ -231,46 +295,64 @@ impl Bvh {
             }
             false
         };
-        if slab_entry(
+        let Some(t_enter) = slab_entry(
             &self.root.bounds,
             ray.origin,
             inv,
             negative,
             ray.t_min,
             t_max,
-        )
-        .is_none()
-        {
+        ) else {
             return;
-        }
+        };
         if self.root.count > 0 {
-            leaf(&self.root, &mut t_max);
+            leaf(self.root.index, self.root.count, &mut t_max);
             return;
         }
+        // The ray in the boxes' frame, from its entry into the root box: distances along it
+        // are `t − t_enter`.
+        let frame = &self.frame;
+        let origin = (ray.origin + ray.direction * t_enter - frame.centre) * frame.scale;
+        let origin = [origin.x as f32, origin.y as f32, origin.z as f32];
+        let inv = (ray.direction * frame.scale).recip();
+        let inv = [0, 1, 2].map(|a| inv[a].clamp(-LARGEST, LARGEST) as f32);
+        let t_near = (ray.t_min - t_enter) as f32;
+        let local = |t: f64| (t - t_enter) as f32;
         let mut stack = [0u32; MAX_DEPTH + 4];
         stack[0] = self.root.index;
         let mut top = 1;
         while top > 0 {
             top -= 1;
-            let [a, b] = &self.inner[stack[top] as usize].children;
-            let ta = slab_entry(&a.bounds, ray.origin, inv, negative, ray.t_min, t_max);
-            let tb = slab_entry(&b.bounds, ray.origin, inv, negative, ray.t_min, t_max);
-            let (near, far) = match (ta, tb) {
-                (Some(x), Some(y)) if y < x => (Some(b), Some(a)),
-                (Some(_), Some(_)) => (Some(a), Some(b)),
-                (Some(_), None) => (Some(a), None),
-                (None, Some(_)) => (Some(b), None),
-                (None, None) => continue,
+            let node = &self.inner[stack[top] as usize];
+            let mut enter = [t_near; 2];
+            let mut exit = [local(t_max); 2];
+            for axis in 0..3 {
+                let (near, far) = if negative[axis] {
+                    (&node.hi[axis], &node.lo[axis])
+                } else {
+                    (&node.lo[axis], &node.hi[axis])
+                };
+                for c in 0..2 {
+                    enter[c] = larger(enter[c], (near[c] - origin[axis]) * inv[axis]);
+                    exit[c] = smaller(exit[c], (far[c] - origin[axis]) * inv[axis]);
+                }
+            }
+            let (near, far) = match (enter[0] <= exit[0], enter[1] <= exit[1]) {
+                (true, true) if enter[1] < enter[0] => (Some(1), Some(0)),
+                (true, true) => (Some(0), Some(1)),
+                (true, false) => (Some(0), None),
+                (false, true) => (Some(1), None),
+                (false, false) => continue,
             };
             // Leaves now, nearer first; interior children onto the stack, far below near.
-            for child in [near, far].into_iter().flatten() {
-                if child.count > 0 && leaf(child, &mut t_max) {
+            for c in [near, far].into_iter().flatten() {
+                if node.count[c] > 0 && leaf(node.index[c], node.count[c], &mut t_max) {
                     return;
                 }
             }
-            for child in [far, near].into_iter().flatten() {
-                if child.count == 0 {
-                    stack[top] = child.index;
+            for c in [far, near].into_iter().flatten() {
+                if node.count[c] == 0 {
+                    stack[top] = node.index[c];
                     top += 1;
                 }
             }
@@ -278,8 +360,165 @@ impl Bvh {
     }
 }
 
+/// Rays walked through the tree together by [`Bvh::first_hits`].
+pub const PACKET: usize = 8;
+
+/// Up to [`PACKET`] rays through the tree at once: each interior node's boxes are tested
+/// against every ray of the packet (one f32 lane each), a child is followed when any ray
+/// enters it, and a leaf's triangles are tested (in f64) only for the rays that enter it.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn packet_first_hits(bvh: &Bvh, rays: &[Ray], hits: &mut [Option<Hit>]) {
+    hits.fill(None);
+    if bvh.corners.is_empty() {
+        return;
+    }
+    let frame = &bvh.frame;
+    // Per lane, in the boxes' frame from the ray's entry into the root box (distances
+    // `t − t_enter`); a lane without a ray, or whose ray misses the root, has an empty
+    // interval and never enters a box.
+    let mut origin = [[0.0f32; PACKET]; 3];
+    let mut inv = [[0.0f32; PACKET]; 3];
+    let mut t_near = [f32::INFINITY; PACKET];
+    let mut t_far = [f32::NEG_INFINITY; PACKET];
+    let mut t_enter = [0.0f64; PACKET];
+    let mut t_max = [f64::NEG_INFINITY; PACKET];
+    let mut shears = Vec::with_capacity(rays.len());
+    for (lane, ray) in rays.iter().enumerate() {
+        let shear = Shear::new(ray.direction);
+        let ray_inv = ray.direction.recip();
+        let negative = [ray_inv.x < 0.0, ray_inv.y < 0.0, ray_inv.z < 0.0];
+        shears.push(shear);
+        let Some(entry) = slab_entry(
+            &bvh.root.bounds,
+            ray.origin,
+            ray_inv,
+            negative,
+            ray.t_min,
+            ray.t_max,
+        ) else {
+            continue;
+        };
+        let o = (ray.origin + ray.direction * entry - frame.centre) * frame.scale;
+        let i = (ray.direction * frame.scale).recip();
+        for axis in 0..3 {
+            origin[axis][lane] = o[axis] as f32;
+            inv[axis][lane] = i[axis].clamp(-LARGEST, LARGEST) as f32;
+        }
+        t_enter[lane] = entry;
+        t_max[lane] = ray.t_max;
+        t_near[lane] = (ray.t_min - entry) as f32;
+        t_far[lane] = (ray.t_max - entry) as f32;
+    }
+    // Tests the leaf's triangles for the lanes in `mask`.
+    let leaf = |index: u32,
+                count: u32,
+                mask: u32,
+                t_max: &mut [f64; PACKET],
+                t_far: &mut [f32; PACKET],
+                hits: &mut [Option<Hit>]| {
+        for (lane, ray) in rays.iter().enumerate() {
+            if mask & (1 << lane) == 0 {
+                continue;
+            }
+            for i in index..index + count {
+                let i = i as usize;
+                if let Some((t, b)) = intersect(&bvh.corners[i], ray, &shears[lane], t_max[lane]) {
+                    t_max[lane] = t;
+                    t_far[lane] = (t - t_enter[lane]) as f32;
+                    hits[lane] = Some(Hit {
+                        t,
+                        triangle: bvh.ids[i],
+                        barycentric: b,
+                    });
+                }
+            }
+        }
+    };
+    if bvh.root.count > 0 {
+        let mask = (1u32 << rays.len()) - 1;
+        leaf(
+            bvh.root.index,
+            bvh.root.count,
+            mask,
+            &mut t_max,
+            &mut t_far,
+            hits,
+        );
+        return;
+    }
+    let mut stack = [0u32; MAX_DEPTH + 4];
+    stack[0] = bvh.root.index;
+    let mut top = 1;
+    while top > 0 {
+        top -= 1;
+        let node = &bvh.inner[stack[top] as usize];
+        let mut mask = [0u32; 2];
+        let mut nearest = [f32::INFINITY; 2];
+        for c in 0..2 {
+            let mut enter = t_near;
+            let mut exit = t_far;
+            for axis in 0..3 {
+                for lane in 0..PACKET {
+                    let a = (node.lo[axis][c] - origin[axis][lane]) * inv[axis][lane];
+                    let b = (node.hi[axis][c] - origin[axis][lane]) * inv[axis][lane];
+                    enter[lane] = larger(enter[lane], smaller(a, b));
+                    exit[lane] = smaller(exit[lane], larger(a, b));
+                }
+            }
+            for lane in 0..PACKET {
+                let inside = enter[lane] <= exit[lane];
+                mask[c] |= u32::from(inside) << lane;
+                nearest[c] = smaller(nearest[c], if inside { enter[lane] } else { f32::INFINITY });
+            }
+        }
+        let order = if nearest[1] < nearest[0] {
+            [1, 0]
+        } else {
+            [0, 1]
+        };
+        // Leaves now, nearer first; interior children onto the stack, far below near.
+        for c in order {
+            if mask[c] != 0 && node.count[c] > 0 {
+                leaf(
+                    node.index[c],
+                    node.count[c],
+                    mask[c],
+                    &mut t_max,
+                    &mut t_far,
+                    hits,
+                );
+            }
+        }
+        for c in order.into_iter().rev() {
+            if mask[c] != 0 && node.count[c] == 0 {
+                stack[top] = node.index[c];
+                top += 1;
+            }
+        }
+    }
+}
+
+/// The largest finite f32, as f64: the reciprocal directions in the boxes' frame are clamped
+/// to it, so a box coordinate equal to the origin's gives `0 · r = 0`, never `0 · ∞ = NaN`,
+/// and the slab tests need no NaN-aware min and max (a direction component of 3e-39 instead
+/// of 0 moves the ray by nothing the box padding notices).
+const LARGEST: f64 = f32::MAX as f64;
+
+/// The smaller of two floats that are never NaN (one instruction, where `f32::min` also
+/// handles NaN).
+#[inline(always)]
+fn smaller(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+
+/// The larger of two floats that are never NaN.
+#[inline(always)]
+fn larger(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
 /// The traversal form of the built tree below node `i`.
-fn flatten(nodes: &[Node], i: usize, inner: &mut Vec<Inner>) -> Child {
+fn flatten(nodes: &[Node], i: usize, frame: &Frame, inner: &mut Vec<Inner>) -> Child {
     let node = nodes[i];
     if node.count > 0 {
         return Child {
@@ -290,15 +529,25 @@ fn flatten(nodes: &[Node], i: usize, inner: &mut Vec<Inner>) -> Child {
     }
     let slot = inner.len();
     inner.push(Inner {
-        children: [Child {
-            bounds: Aabb::EMPTY,
-            index: 0,
-            count: 0,
-        }; 2],
+        lo: [[0.0; 2]; 3],
+        hi: [[0.0; 2]; 3],
+        index: [0; 2],
+        count: [0; 2],
     });
-    let left = flatten(nodes, i + 1, inner);
-    let right = flatten(nodes, node.offset as usize, inner);
-    inner[slot].children = [left, right];
+    let children = [
+        flatten(nodes, i + 1, frame, inner),
+        flatten(nodes, node.offset as usize, frame, inner),
+    ];
+    let entry = &mut inner[slot];
+    for (c, child) in children.iter().enumerate() {
+        let (lo, hi) = frame.padded(&child.bounds);
+        for axis in 0..3 {
+            entry.lo[axis][c] = lo[axis];
+            entry.hi[axis][c] = hi[axis];
+        }
+        entry.index[c] = child.index;
+        entry.count[c] = child.count;
+    }
     Child {
         bounds: node.bounds,
         index: slot as u32,
@@ -531,6 +780,127 @@ mod tests {
             })
             .is_none()
         );
+    }
+
+    /// A bumpy sphere of `2 · rings · segments` triangles around `centre`, radius `r`.
+    fn bumpy_sphere(rings: u32, segments: u32, centre: DVec3, r: f64) -> Mesh {
+        let mut positions = Vec::new();
+        for i in 0..=rings {
+            let theta = std::f64::consts::PI * f64::from(i) / f64::from(rings);
+            for j in 0..segments {
+                let phi = std::f64::consts::TAU * f64::from(j) / f64::from(segments);
+                let bump = 1.0 + 0.05 * (5.0 * theta).sin() * (7.0 * phi).cos();
+                let unit = DVec3::new(
+                    theta.sin() * phi.cos(),
+                    theta.sin() * phi.sin(),
+                    theta.cos(),
+                );
+                positions.push(centre + unit * r * bump);
+            }
+        }
+        let index = |i: u32, j: u32| i * segments + j % segments;
+        let mut triangles = Vec::new();
+        for i in 0..rings {
+            for j in 0..segments {
+                triangles.push([index(i, j), index(i + 1, j), index(i + 1, j + 1)]);
+                triangles.push([index(i, j), index(i + 1, j + 1), index(i, j + 1)]);
+            }
+        }
+        Mesh::with_computed_normals(positions, triangles)
+    }
+
+    /// Rays of every kind at a sphere of radius `r` around `centre`: a pinhole fan from
+    /// `distance` radii away (axis-aligned directions among them), rays from inside, rays
+    /// cut short by `t_max` or starting past the front by `t_min`, and packets that are
+    /// not full.
+    fn assorted_rays(centre: DVec3, r: f64, distance: f64) -> Vec<Ray> {
+        let mut rays = Vec::new();
+        let eye = centre - DVec3::Y * r * distance;
+        for k in 0..48 * 48 {
+            let (u, v) = (
+                f64::from(k % 48) / 47.0 - 0.5,
+                f64::from(k / 48) / 47.0 - 0.5,
+            );
+            let spread = 2.5 / distance;
+            rays.push(Ray {
+                origin: eye,
+                direction: DVec3::new(u * spread, 1.0, v * spread),
+                t_min: 0.0,
+                t_max: f64::INFINITY,
+            });
+        }
+        for k in 0..200 {
+            let a = f64::from(k) * 0.7;
+            let direction = DVec3::new(a.cos(), a.sin(), (a * 0.3).cos());
+            rays.push(Ray {
+                origin: centre + direction.cross(DVec3::Z) * 0.2 * r,
+                direction,
+                t_min: 0.0,
+                t_max: f64::INFINITY,
+            });
+            // From outside, limited so that some stop before the surface, some after.
+            let origin = centre - direction * 3.0 * r;
+            rays.push(Ray {
+                origin,
+                direction,
+                t_min: 0.0,
+                t_max: 1.9 + f64::from(k % 5) * 0.05,
+            });
+            rays.push(Ray {
+                origin,
+                direction,
+                t_min: 2.5,
+                t_max: f64::INFINITY,
+            });
+        }
+        rays.truncate(rays.len() - 3); // the last packet not full
+        rays
+    }
+
+    #[test]
+    fn packets_find_the_hits_single_rays_find() {
+        for (centre, r, distance) in [
+            (DVec3::ZERO, 1.0, 3.0),
+            (DVec3::new(4.0e6, -2.5e6, 1.2e3), 10.0, 3.0),
+            (DVec3::new(1.0, 2.0, 3.0), 1e-6, 3.0),
+            (DVec3::ZERO, 1.0, 1e6),
+        ] {
+            let bvh = Bvh::new(&bumpy_sphere(30, 60, centre, r));
+            let rays = assorted_rays(centre, r, distance);
+            let mut hits = vec![None; rays.len()];
+            bvh.first_hits(&rays, &mut hits);
+            let single: Vec<_> = rays.iter().map(|ray| bvh.first_hit(ray)).collect();
+            let found = single.iter().flatten().count();
+            assert!(
+                found > rays.len() / 3 && found < rays.len(),
+                "{found} of {}",
+                rays.len()
+            );
+            for (k, (packet, single)) in hits.iter().zip(&single).enumerate() {
+                assert_eq!(packet, single, "ray {k} at radius {r}, distance {distance}");
+            }
+        }
+    }
+
+    #[test]
+    fn packets_on_the_square_by_hand() {
+        let bvh = Bvh::new(&square());
+        let rays = [
+            down(0.75, 0.25),
+            down(1.5, 0.5),
+            down(0.5, 0.5),
+            down(1.0, 1.0),
+        ];
+        let mut hits = [None; 4];
+        bvh.first_hits(&rays, &mut hits);
+        assert_eq!(
+            hits.map(|h| h.map(|h| h.triangle)),
+            [Some(0), None, Some(0), Some(0)]
+        );
+        // No triangles: nothing is hit, nothing breaks.
+        let empty = Bvh::new(&Mesh::with_computed_normals(Vec::new(), Vec::new()));
+        empty.first_hits(&rays, &mut hits);
+        assert_eq!(hits, [None; 4]);
     }
 
     #[test]

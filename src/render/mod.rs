@@ -119,6 +119,39 @@ pub struct AuxiliaryBuffers {
     pub phase: Vec<Option<f64>>,
 }
 
+/// The rays of one image row and their first hits, kept between rows so that casting
+/// them allocates nothing once the buffers have grown.
+#[derive(Debug, Default)]
+struct RowRays {
+    /// Every sample's ray (`None`: outside the camera model's valid field).
+    samples: Vec<Option<Ray>>,
+    /// The rays that exist, in order, cast together.
+    rays: Vec<Ray>,
+    hits: Vec<Option<Hit>>,
+}
+
+impl RowRays {
+    /// Casts `samples` into `bvh` in packets of neighbouring rays.
+    fn cast(&mut self, bvh: &Bvh, samples: impl Iterator<Item = Option<Ray>>) {
+        self.samples.clear();
+        self.samples.extend(samples);
+        self.rays.clear();
+        self.rays.extend(self.samples.iter().flatten());
+        self.hits.clear();
+        self.hits.resize(self.rays.len(), None);
+        bvh.first_hits(&self.rays, &mut self.hits);
+    }
+
+    /// Each sample's ray with its first hit, in the order given to [`RowRays::cast`].
+    fn results(&self) -> impl Iterator<Item = (Option<&Ray>, Option<Hit>)> {
+        let mut hits = self.hits.iter();
+        self.samples.iter().map(move |ray| match ray {
+            Some(ray) => (Some(ray), hits.next().copied().flatten()),
+            None => (None, None),
+        })
+    }
+}
+
 /// Shadow rays start this far off the surface, relative to the mesh's size: far above
 /// rounding (1e-16) and far below any feature a photograph resolves.
 const SHADOW_OFFSET_RELATIVE: f64 = 1e-7;
@@ -184,34 +217,40 @@ impl Renderer<'_> {
             camera.intrinsics.width as usize,
             camera.intrinsics.height as usize,
         );
-        let pixels: Vec<(Option<f64>, DVec3, Option<f64>)> = (0..w * h)
-            .into_par_iter()
-            .map_init(Scratch::default, |scratch, k| {
-                let pixel = DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
-                let Some((origin, direction)) = camera.ray(pixel) else {
-                    return (None, DVec3::ZERO, None);
-                };
-                let ray = Ray {
-                    origin,
-                    direction,
-                    t_min: 0.0,
-                    t_max: f64::INFINITY,
-                };
-                let Some(hit) = self.bvh.first_hit(&ray) else {
-                    return (None, DVec3::ZERO, None);
-                };
-                let surface = surface_point(self.mesh, &ray, hit);
-                let depth = camera.pose.camera_from_world(surface.position).z;
-                let phase = if with_phase {
-                    self.tcf
-                        .evaluate_with_gradient(surface.position, scratch)
-                        .phase
-                } else {
-                    None
-                };
-                (Some(depth), surface.shading_normal, phase)
-            })
-            .collect();
+        let mut pixels = vec![(None, DVec3::ZERO, None); w * h];
+        pixels.par_chunks_mut(w).enumerate().for_each_init(
+            || (Scratch::default(), RowRays::default()),
+            |(scratch, row_rays), (y, row)| {
+                row_rays.cast(
+                    self.bvh,
+                    (0..w).map(|x| {
+                        camera.ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5)).map(
+                            |(origin, direction)| Ray {
+                                origin,
+                                direction,
+                                t_min: 0.0,
+                                t_max: f64::INFINITY,
+                            },
+                        )
+                    }),
+                );
+                for (pixel, (ray, hit)) in row.iter_mut().zip(row_rays.results()) {
+                    let (Some(ray), Some(hit)) = (ray, hit) else {
+                        continue;
+                    };
+                    let surface = surface_point(self.mesh, ray, hit);
+                    let depth = camera.pose.camera_from_world(surface.position).z;
+                    let phase = if with_phase {
+                        self.tcf
+                            .evaluate_with_gradient(surface.position, scratch)
+                            .phase
+                    } else {
+                        None
+                    };
+                    *pixel = (Some(depth), surface.shading_normal, phase);
+                }
+            },
+        );
         AuxiliaryBuffers {
             width: w as u32,
             height: h as u32,
@@ -221,9 +260,9 @@ impl Renderer<'_> {
         }
     }
 
-    /// The linear colour seen along a ray.
-    pub fn trace(&self, ray: &Ray, scratch: &mut Scratch) -> Rgb {
-        let Some(hit) = self.bvh.first_hit(ray) else {
+    /// The linear colour seen along a ray whose first hit is `hit`.
+    pub fn shade(&self, ray: &Ray, hit: Option<Hit>, scratch: &mut Scratch) -> Rgb {
+        let Some(hit) = hit else {
             return self.effects.background;
         };
         let surface = surface_point(self.mesh, ray, hit);
@@ -257,38 +296,44 @@ impl Renderer<'_> {
         );
         let n = self.effects.samples_per_axis;
         let mut image = vec![[0.0; 3]; w * h];
-        image
-            .par_chunks_mut(w)
-            .enumerate()
-            .for_each_init(Scratch::default, |scratch, (y, row)| {
-                for (x, pixel) in row.iter_mut().enumerate() {
-                    let mut sum = [0.0; 3];
-                    for j in 0..n {
-                        for i in 0..n {
+        let samples = f64::from(n * n);
+        image.par_chunks_mut(w).enumerate().for_each_init(
+            || (Scratch::default(), RowRays::default()),
+            |(scratch, row_rays), (y, row)| {
+                // The row's sub-pixel rays, pixel by pixel: neighbours share a packet.
+                row_rays.cast(
+                    self.bvh,
+                    (0..w).flat_map(|x| {
+                        (0..n * n).map(move |s| {
+                            let (i, j) = (s % n, s / n);
                             let sub = DVec2::new(
                                 x as f64 + (f64::from(i) + 0.5) / f64::from(n),
                                 y as f64 + (f64::from(j) + 0.5) / f64::from(n),
                             );
-                            let colour = match camera.ray(sub) {
-                                Some((origin, direction)) => self.trace(
-                                    &Ray {
-                                        origin,
-                                        direction,
-                                        t_min: 0.0,
-                                        t_max: f64::INFINITY,
-                                    },
-                                    scratch,
-                                ),
-                                None => self.effects.background,
-                            };
-                            (0..3).for_each(|c| sum[c] += colour[c]);
-                        }
+                            camera.ray(sub).map(|(origin, direction)| Ray {
+                                origin,
+                                direction,
+                                t_min: 0.0,
+                                t_max: f64::INFINITY,
+                            })
+                        })
+                    }),
+                );
+                let mut results = row_rays.results();
+                for pixel in row.iter_mut() {
+                    let mut sum = [0.0; 3];
+                    for (ray, hit) in results.by_ref().take((n * n) as usize) {
+                        let colour = match ray {
+                            Some(ray) => self.shade(ray, hit, scratch),
+                            None => self.effects.background,
+                        };
+                        (0..3).for_each(|c| sum[c] += colour[c]);
                     }
-                    let samples = f64::from(n * n);
                     *pixel = sum.map(|s| s / samples);
                 }
                 on_row();
-            });
+            },
+        );
         image
     }
 }
