@@ -271,6 +271,10 @@ pub struct Solver {
     pub levels: Levels,
     /// Iteration cap per stage.
     pub max_iterations: u64,
+    /// Each stage stops when an accepted step lowers the cost by less than this share, the
+    /// scaled gradient falls below it, or the step falls below it relative to the
+    /// parameters.
+    pub tolerance: f64,
     /// Weight of the prior pulling every fitted parameter to its start (0: none), per
     /// squared radian, squared log-scale or squared mesh unit.
     pub prior_weight: f64,
@@ -302,6 +306,7 @@ impl Default for Solver {
             max_view_angle_deg: 75.0,
             levels: Levels::Crest,
             max_iterations: 100,
+            tolerance: 1e-10,
             prior_weight: 0.0,
             smoothness_weight: 0.0,
             photometric_weight: 1.0,
@@ -540,6 +545,13 @@ impl Project {
                 "solver.photometric_weight",
                 "a finite number >= 0",
                 v.photometric_weight.to_string(),
+            ));
+        }
+        if !(v.tolerance.is_finite() && v.tolerance > 0.0 && v.tolerance < 1.0) {
+            return Err(bad(
+                "solver.tolerance",
+                "a number in (0, 1)",
+                v.tolerance.to_string(),
             ));
         }
         if !(v.smoothness_weight.is_finite() && v.smoothness_weight >= 0.0) {

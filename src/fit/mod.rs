@@ -436,7 +436,7 @@ fn run_stage(
     name: &str,
     problem: &GeometricProblem,
     start: DVector<f64>,
-    max_iterations: u64,
+    settings: &crate::project::Solver,
     control: &FitControl,
 ) -> Result<(DVector<f64>, StageSummary)> {
     let clock = Instant::now();
@@ -462,8 +462,11 @@ fn run_stage(
         std::sync::Arc::new(move |iteration: u64, cost: f64| o(&name, iteration, cost))
             as lm::IterationObserver
     });
-    let solver = LevenbergMarquardt::controlled(control.interrupt.clone(), observer);
-    let m = minimise(problem, start, solver, max_iterations)
+    let mut solver = LevenbergMarquardt::controlled(control.interrupt.clone(), observer);
+    solver.cost_tolerance = settings.tolerance;
+    solver.gradient_tolerance = settings.tolerance;
+    solver.step_tolerance = settings.tolerance;
+    let m = minimise(problem, start, solver, settings.max_iterations)
         .map_err(|e| Error::Failed(format!("the {name} stage failed: {e}")))?;
     let summary = StageSummary {
         name: name.into(),
@@ -1037,7 +1040,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 &format!("directions{suffix}"),
                 &problem,
                 problem.start.clone(),
-                solver.max_iterations,
+                solver,
                 control,
             )?;
             set = problem.set_at(&x);
@@ -1115,7 +1118,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 &format!("{name}{suffix}"),
                 &problem,
                 problem.start.clone(),
-                solver.max_iterations,
+                solver,
                 control,
             )?;
             set = problem.set_at(&x);
@@ -1175,7 +1178,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 &format!("pixels {round}"),
                 &problem,
                 problem.start.clone(),
-                solver.max_iterations,
+                solver,
                 control,
             )?;
             set = problem.set_at(&x);
