@@ -87,12 +87,7 @@ fn bench(c: &mut Criterion) {
                     f64::from(k / SIZE) + 0.5,
                 ))
                 .expect("a pinhole ray");
-            Ray {
-                origin,
-                direction,
-                t_min: 0.0,
-                t_max: f64::INFINITY,
-            }
+            Ray::new(origin, direction)
         })
         .collect();
     let hits = rays.iter().filter(|r| bvh.first_hit(r).is_some()).count();

@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parent.parent
 TCF = ROOT / "target" / "release" / "tcf"
 WORK = ROOT / "target" / "study"
 
-# Knobs of the solver: (name, project.json solver field, values); the default is marked in
-# the CSV by knob "default".
+# Knobs of the solver: (project.json solver field, values other than the default); the
+# default run is the CSV's knob "default".
 SOLVER_KNOBS = [
     ("sample_spacing_px", [2.0, 8.0, 16.0]),
     ("colour_stride_px", [2, 8, 16]),

@@ -714,23 +714,7 @@ fn an_interrupted_fit_returns_its_start_marked_so() {
 #[test]
 fn a_looser_tolerance_stops_the_stages_sooner() {
     let iterations = |project: &str| {
-        let dir = tempfile::tempdir().unwrap();
-        sphere_scene(dir.path(), TURNED, project);
-        let data = dir.path().join("data");
-        simulate(dir.path(), &data);
-        let out = dir.path().join("fit");
-        let o = Command::new(TCF)
-            .arg("fit")
-            .arg(&data)
-            .arg("-o")
-            .arg(&out)
-            .arg("--quiet")
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
-                .unwrap();
+        let (_, _, summary) = round_trip(TURNED, project);
         assert_eq!(summary["converged"], true, "{project}");
         summary["stages"]
             .as_array()

@@ -12,7 +12,8 @@
 //! clipped to the root box in f64 before it enters that frame, so its f32 origin lies within
 //! the box and its rounding (about 1e-7 of the extent, plus 1e-16 of the camera's distance
 //! in extents) stays far below the padding: the f32 boxes never cull a triangle the f64 test
-//! would hit, for cameras up to about 1e10 extents away. Triangles and their test stay f64.
+//! would hit, for cameras up to about 1e10 extents away by that bound (tested to 1e6).
+//! Triangles and their test stay f64.
 
 use glam::DVec3;
 
@@ -66,7 +67,6 @@ struct Node {
     bounds: Aabb,
     offset: u32,
     count: u32,
-    axis: u8,
 }
 
 /// A reference to a subtree with its box: a leaf (`count > 0` triangles from `index` in
@@ -112,6 +112,18 @@ impl Frame {
         }
     }
 
+    /// The ray in the frame from its entry into the root box at `t_enter` (distances along
+    /// it are `t − t_enter`): origin and reciprocal direction, clamped to ±[`LARGEST`].
+    #[inline]
+    fn local_ray(&self, ray: &Ray, t_enter: f64) -> ([f32; 3], [f32; 3]) {
+        let origin = (ray.origin + ray.direction * t_enter - self.centre) * self.scale;
+        let inv = (ray.direction * self.scale).recip();
+        (
+            [0, 1, 2].map(|a| origin[a] as f32),
+            [0, 1, 2].map(|a| inv[a].clamp(-LARGEST, LARGEST) as f32),
+        )
+    }
+
     /// A box in the frame, widened by [`PAD`] (which covers the rounding to f32).
     fn padded(&self, b: &Aabb) -> ([f32; 3], [f32; 3]) {
         let lo = (b.min - self.centre) * self.scale;
@@ -147,6 +159,18 @@ pub struct Ray {
     pub t_max: f64,
 }
 
+impl Ray {
+    /// The whole half-line from `origin` along `direction`: `t` in `(0, ∞)`.
+    pub fn new(origin: DVec3, direction: DVec3) -> Self {
+        Self {
+            origin,
+            direction,
+            t_min: 0.0,
+            t_max: f64::INFINITY,
+        }
+    }
+}
+
 /// The hierarchy over one mesh.
 #[derive(Debug, Clone)]
 pub struct Bvh {
@@ -160,6 +184,7 @@ pub struct Bvh {
 }
 
 /// Per-ray constants of the watertight test: the dominant axis and the shear.
+#[derive(Debug, Clone, Copy)]
 struct Shear {
     kx: usize,
     ky: usize,
@@ -233,6 +258,21 @@ impl Bvh {
         }
     }
 
+    /// Where the ray enters the root box within `(t_min, t_max)`, if it does.
+    #[inline]
+    fn root_entry(&self, ray: &Ray, t_max: f64) -> Option<f64> {
+        let inv = ray.direction.recip();
+        let negative = [inv.x < 0.0, inv.y < 0.0, inv.z < 0.0];
+        slab_entry(
+            &self.root.bounds,
+            ray.origin,
+            inv,
+            negative,
+            ray.t_min,
+            t_max,
+        )
+    }
+
     /// The nearest hit along the ray, if any.
     pub fn first_hit(&self, ray: &Ray) -> Option<Hit> {
         let mut best: Option<Hit> = None;
@@ -281,8 +321,6 @@ impl Bvh {
             return;
         }
         let shear = Shear::new(ray.direction);
-        let inv = ray.direction.recip();
-        let negative = [inv.x < 0.0, inv.y < 0.0, inv.z < 0.0];
         let mut t_max = ray.t_max;
         // Visits a leaf's triangles; true when the visitor asks to stop.
         let mut leaf = |index: u32, count: u32, t_max: &mut f64| {
@@ -295,27 +333,15 @@ impl Bvh {
             }
             false
         };
-        let Some(t_enter) = slab_entry(
-            &self.root.bounds,
-            ray.origin,
-            inv,
-            negative,
-            ray.t_min,
-            t_max,
-        ) else {
+        let Some(t_enter) = self.root_entry(ray, t_max) else {
             return;
         };
         if self.root.count > 0 {
             leaf(self.root.index, self.root.count, &mut t_max);
             return;
         }
-        // The ray in the boxes' frame, from its entry into the root box: distances along it
-        // are `t − t_enter`.
-        let frame = &self.frame;
-        let origin = (ray.origin + ray.direction * t_enter - frame.centre) * frame.scale;
-        let origin = [origin.x as f32, origin.y as f32, origin.z as f32];
-        let inv = (ray.direction * frame.scale).recip();
-        let inv = [0, 1, 2].map(|a| inv[a].clamp(-LARGEST, LARGEST) as f32);
+        let (origin, inv) = self.frame.local_ray(ray, t_enter);
+        let negative = inv.map(|i| i < 0.0);
         let t_near = (ray.t_min - t_enter) as f32;
         let local = |t: f64| (t - t_enter) as f32;
         let mut stack = [0u32; MAX_DEPTH + 4];
@@ -372,7 +398,6 @@ fn packet_first_hits(bvh: &Bvh, rays: &[Ray], hits: &mut [Option<Hit>]) {
     if bvh.corners.is_empty() {
         return;
     }
-    let frame = &bvh.frame;
     // Per lane, in the boxes' frame from the ray's entry into the root box (distances
     // `t − t_enter`); a lane without a ray, or whose ray misses the root, has an empty
     // interval and never enters a box.
@@ -382,27 +407,17 @@ fn packet_first_hits(bvh: &Bvh, rays: &[Ray], hits: &mut [Option<Hit>]) {
     let mut t_far = [f32::NEG_INFINITY; PACKET];
     let mut t_enter = [0.0f64; PACKET];
     let mut t_max = [f64::NEG_INFINITY; PACKET];
-    let mut shears = Vec::with_capacity(rays.len());
+    let shears: [Shear; PACKET] = std::array::from_fn(|lane| {
+        Shear::new(rays.get(lane).map_or(DVec3::Z, |ray| ray.direction))
+    });
     for (lane, ray) in rays.iter().enumerate() {
-        let shear = Shear::new(ray.direction);
-        let ray_inv = ray.direction.recip();
-        let negative = [ray_inv.x < 0.0, ray_inv.y < 0.0, ray_inv.z < 0.0];
-        shears.push(shear);
-        let Some(entry) = slab_entry(
-            &bvh.root.bounds,
-            ray.origin,
-            ray_inv,
-            negative,
-            ray.t_min,
-            ray.t_max,
-        ) else {
+        let Some(entry) = bvh.root_entry(ray, ray.t_max) else {
             continue;
         };
-        let o = (ray.origin + ray.direction * entry - frame.centre) * frame.scale;
-        let i = (ray.direction * frame.scale).recip();
+        let (o, i) = bvh.frame.local_ray(ray, entry);
         for axis in 0..3 {
-            origin[axis][lane] = o[axis] as f32;
-            inv[axis][lane] = i[axis].clamp(-LARGEST, LARGEST) as f32;
+            origin[axis][lane] = o[axis];
+            inv[axis][lane] = i[axis];
         }
         t_enter[lane] = entry;
         t_max[lane] = ray.t_max;
@@ -632,7 +647,6 @@ fn build(
         bounds,
         offset: start,
         count: order.len() as u32,
-        axis: 0,
     });
     if order.len() <= LEAF_SIZE || depth >= MAX_DEPTH {
         return;
@@ -652,7 +666,6 @@ fn build(
         return;
     }
     nodes[offset].count = 0;
-    nodes[offset].axis = axis as u8;
     let (left, right) = order.split_at_mut(mid);
     build(nodes, left, start, boxes, centroids, depth + 1);
     nodes[offset].offset = nodes.len() as u32;
@@ -743,12 +756,7 @@ mod tests {
     }
 
     fn down(x: f64, y: f64) -> Ray {
-        Ray {
-            origin: DVec3::new(x, y, 1.0),
-            direction: -DVec3::Z,
-            t_min: 0.0,
-            t_max: f64::INFINITY,
-        }
+        Ray::new(DVec3::new(x, y, 1.0), -DVec3::Z)
     }
 
     #[test]
@@ -822,22 +830,15 @@ mod tests {
                 f64::from(k / 48) / 47.0 - 0.5,
             );
             let spread = 2.5 / distance;
-            rays.push(Ray {
-                origin: eye,
-                direction: DVec3::new(u * spread, 1.0, v * spread),
-                t_min: 0.0,
-                t_max: f64::INFINITY,
-            });
+            rays.push(Ray::new(eye, DVec3::new(u * spread, 1.0, v * spread)));
         }
         for k in 0..200 {
             let a = f64::from(k) * 0.7;
             let direction = DVec3::new(a.cos(), a.sin(), (a * 0.3).cos());
-            rays.push(Ray {
-                origin: centre + direction.cross(DVec3::Z) * 0.2 * r,
+            rays.push(Ray::new(
+                centre + direction.cross(DVec3::Z) * 0.2 * r,
                 direction,
-                t_min: 0.0,
-                t_max: f64::INFINITY,
-            });
+            ));
             // From outside, limited so that some stop before the surface, some after.
             let origin = centre - direction * 3.0 * r;
             rays.push(Ray {

@@ -23,12 +23,7 @@ pub fn back_project(
     pixel: DVec2,
 ) -> Option<SurfacePoint> {
     let (origin, direction) = camera.ray(pixel)?;
-    let ray = Ray {
-        origin,
-        direction,
-        t_min: 0.0,
-        t_max: f64::INFINITY,
-    };
+    let ray = Ray::new(origin, direction);
     Some(surface_point(mesh, &ray, bvh.first_hit(&ray)?))
 }
 

@@ -183,12 +183,10 @@ pub fn light_factor(
     let light = lambert.light_direction();
     let lit = normal.dot(light) > 0.0
         && !(effects.shadows
-            && bvh.any_hit(&Ray {
-                origin: surface.position + surface.geometric_normal * offset,
-                direction: light,
-                t_min: 0.0,
-                t_max: f64::INFINITY,
-            }));
+            && bvh.any_hit(&Ray::new(
+                surface.position + surface.geometric_normal * offset,
+                light,
+            )));
     if lit {
         lambert.factor(normal)
     } else {
@@ -224,14 +222,9 @@ impl Renderer<'_> {
                 row_rays.cast(
                     self.bvh,
                     (0..w).map(|x| {
-                        camera.ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5)).map(
-                            |(origin, direction)| Ray {
-                                origin,
-                                direction,
-                                t_min: 0.0,
-                                t_max: f64::INFINITY,
-                            },
-                        )
+                        camera
+                            .ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
+                            .map(|(origin, direction)| Ray::new(origin, direction))
                     }),
                 );
                 for (pixel, (ray, hit)) in row.iter_mut().zip(row_rays.results()) {
@@ -310,12 +303,9 @@ impl Renderer<'_> {
                                 x as f64 + (f64::from(i) + 0.5) / f64::from(n),
                                 y as f64 + (f64::from(j) + 0.5) / f64::from(n),
                             );
-                            camera.ray(sub).map(|(origin, direction)| Ray {
-                                origin,
-                                direction,
-                                t_min: 0.0,
-                                t_max: f64::INFINITY,
-                            })
+                            camera
+                                .ray(sub)
+                                .map(|(origin, direction)| Ray::new(origin, direction))
                         })
                     }),
                 );
