@@ -14,7 +14,7 @@ command, as a user pays it); `tcf verify` then measures the fit against truth.js
 plus three presets (quick preview, normal, final). Writes OUT/accuracy_time.csv (one row per
 fit) and OUT/accuracy_time.svg (vein-axis error against time, Pareto front marked, one panel
 per scene). Usage: scripts/accuracy_time.py [--out docs/study] [--scenes sphere-sine,...]
-[--plot-only]. Takes about 8 minutes on two cores.
+[--plot-only]. Takes about 5 minutes on two cores.
 """
 import argparse
 import csv
