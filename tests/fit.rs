@@ -60,6 +60,7 @@ fn sine_problem<'a>(
         start,
         neighbours: Vec::new(),
         photometric: None,
+        nearest: 0,
         ties: Vec::new(),
     }
 }
@@ -72,12 +73,23 @@ fn the_jacobian_matches_central_differences() {
     simulate(dir.path(), &data);
     let (truth, obs) = truth_and_samples(&data);
     assert!(obs.directions.len() > 50, "{}", obs.directions.len());
-    for levels in [None, Some(Levels::Crest), Some(Levels::Free)] {
-        let layout = Layout::new(&[FitField::Rotation, FitField::Scale, FitField::Offset], 3);
+    // Every field, with the positions fixed and moving (the weight tables rebuilt).
+    let fields = [FitField::Rotation, FitField::Scale, FitField::Offset];
+    let moving = [fields.as_slice(), &[FitField::Position]].concat();
+    for (levels, fields) in [
+        (None, fields.as_slice()),
+        (Some(Levels::Crest), &fields),
+        (Some(Levels::Free), &fields),
+        (None, &moving),
+        (Some(Levels::Crest), &moving),
+        (Some(Levels::Free), &moving),
+    ] {
+        let layout = Layout::new(fields, 3);
         let mut base = truth.clone();
-        for p in &mut base.control_points {
+        for (j, p) in base.control_points.iter_mut().enumerate() {
             p.rotation[1] += 7.0;
             p.scale[0] *= 1.05;
+            p.position[j % 3] += 0.1;
         }
         let start = layout.pack(&base);
         let problem = sine_problem(&obs, layout, base, levels.is_none(), levels);
@@ -98,7 +110,7 @@ fn the_jacobian_matches_central_differences() {
                 worst = worst.max((fd - j[(i, k)]).abs() / col);
             }
         }
-        assert!(worst < 1e-5, "{levels:?}: {worst}");
+        assert!(worst < 1e-5, "{levels:?} {fields:?}: {worst}");
     }
     // The photographs' pixels as residuals of the geometry, the palette held.
     let dataset = Dataset::load(&data).unwrap();
@@ -117,37 +129,40 @@ fn the_jacobian_matches_central_differences() {
             .map(|p| tcf::colour::rgb_srgb_to_linear(pick(p)))
             .collect()
     };
-    let layout = Layout::new(&[FitField::Rotation, FitField::Scale, FitField::Offset], 3);
-    let mut base = truth.clone();
-    for p in &mut base.control_points {
-        p.rotation[2] -= 3.0;
-        p.scale[0] *= 0.97;
-    }
-    let start = layout.pack(&base);
-    let mut problem = sine_problem(&obs, layout, base, false, None);
-    problem.photometric = Some(tcf::fit::problem::Photometric {
-        samples: &pixels,
-        weights: weighting.table(&pixels.iter().map(|p| p.position).collect::<Vec<_>>()),
-        colour1: palette(|p| p.colour1),
-        colour2: palette(|p| p.colour2),
-        scale: 0.05,
-        weight: 1.0,
-    });
-    let (r, j) = problem.jacobian(&start);
-    assert_eq!(r.len(), 3 * pixels.len());
-    let h = 1e-6;
-    let mut worst: f64 = 0.0;
-    for k in 0..start.len() {
-        let (mut plus, mut minus) = (start.clone(), start.clone());
-        plus[k] += h;
-        minus[k] -= h;
-        let (rp, rm) = (problem.jacobian(&plus).0, problem.jacobian(&minus).0);
-        let col = j.column(k).amax().max(1e-9);
-        for i in 0..r.len() {
-            worst = worst.max(((rp[i] - rm[i]) / (2.0 * h) - j[(i, k)]).abs() / col);
+    for fields in [fields.as_slice(), &moving] {
+        let layout = Layout::new(fields, 3);
+        let mut base = truth.clone();
+        for (j, p) in base.control_points.iter_mut().enumerate() {
+            p.rotation[2] -= 3.0;
+            p.scale[0] *= 0.97;
+            p.position[(j + 1) % 3] -= 0.1;
         }
+        let start = layout.pack(&base);
+        let mut problem = sine_problem(&obs, layout, base, false, None);
+        problem.photometric = Some(tcf::fit::problem::Photometric {
+            samples: &pixels,
+            weights: weighting.table(&pixels.iter().map(|p| p.position).collect::<Vec<_>>()),
+            colour1: palette(|p| p.colour1),
+            colour2: palette(|p| p.colour2),
+            scale: 0.05,
+            weight: 1.0,
+        });
+        let (r, j) = problem.jacobian(&start);
+        assert_eq!(r.len(), 3 * pixels.len());
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        for k in 0..start.len() {
+            let (mut plus, mut minus) = (start.clone(), start.clone());
+            plus[k] += h;
+            minus[k] -= h;
+            let (rp, rm) = (problem.jacobian(&plus).0, problem.jacobian(&minus).0);
+            let col = j.column(k).amax().max(1e-9);
+            for i in 0..r.len() {
+                worst = worst.max(((rp[i] - rm[i]) / (2.0 * h) - j[(i, k)]).abs() / col);
+            }
+        }
+        assert!(worst < 1e-5, "pixels {fields:?}: {worst}");
     }
-    assert!(worst < 1e-5, "pixels: {worst}");
 }
 
 #[test]
@@ -540,7 +555,7 @@ fn a_control_point_nothing_sees_is_reported_and_left_alone() {
     );
     let (truth, fitted, summary) = round_trip(
         &far,
-        r#"{"fit": ["rotation", "scale", "colour1", "colour2"], "annotations": {"jitter_px": 0.3, "max_strokes": 40}}"#,
+        r#"{"fit": ["rotation", "scale", "colour1", "colour2", "position"], "annotations": {"jitter_px": 0.3, "max_strokes": 40}}"#,
     );
     let start_point = &truth.control_points[3];
     let p = &fitted.control_points[3];
@@ -550,7 +565,7 @@ fn a_control_point_nothing_sees_is_reported_and_left_alone() {
     assert_eq!(p.scale, [1.0; 3]);
     assert_eq!(p.position, start_point.position);
     let unobservable = summary["unobservable"].as_array().unwrap();
-    for field in ["rotation", "scale", "colour1", "colour2"] {
+    for field in ["rotation", "scale", "colour1", "colour2", "position"] {
         assert!(
             unobservable
                 .iter()
@@ -561,6 +576,7 @@ fn a_control_point_nothing_sees_is_reported_and_left_alone() {
     let u = p.uncertainty.as_ref().unwrap();
     assert_eq!(u.rotation, Some([None; 3]));
     assert_eq!(u.colour1, Some([None; 3]));
+    assert_eq!(u.position, Some([None; 3]));
     // The seen points are fitted as without it.
     assert!(median(&axis_errors(&truth, &fitted)[..3]) <= 1.0);
     let text = serde_json::to_string(&summary).unwrap();
@@ -603,6 +619,68 @@ fn a_control_point_nothing_sees_is_reported_and_left_alone() {
         "{unobservable:?}"
     );
     assert!(p.rotation.iter().all(|a| a.is_finite()));
+}
+
+#[test]
+fn positions_placed_off_by_a_tenth_of_a_radius_are_fitted_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        TURNED,
+        r#"{"annotations": {"jitter_px": 0.3, "max_strokes": 40}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    // The user's points 0.125 radii from where the texture's attributes are.
+    let path = data.join("controls.json");
+    let mut start = tcf::tcf::ControlSet::read(&path).unwrap();
+    for (j, p) in start.control_points.iter_mut().enumerate() {
+        p.position[j % 3] += 0.1;
+        p.position[(j + 1) % 3] -= 0.075;
+    }
+    std::fs::write(&path, serde_json::to_string(&start).unwrap()).unwrap();
+    let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
+    let fit = |fields: &str| {
+        let project = data.join("project.json");
+        let mut value: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&project).unwrap()).unwrap();
+        value["fit"] = serde_json::from_str(fields).unwrap();
+        std::fs::write(&project, value.to_string()).unwrap();
+        let out = dir.path().join("fit");
+        let o = Command::new(TCF)
+            .args(["fit", "--quiet", "-o"])
+            .arg(&out)
+            .arg(&data)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap()
+    };
+    let moved = fit(r#"["rotation", "scale", "colour1", "colour2", "position"]"#);
+    for (t, f) in truth.control_points.iter().zip(&moved.control_points) {
+        let distance =
+            glam::DVec3::from_array(t.position).distance(glam::DVec3::from_array(f.position));
+        assert!(distance < 0.01, "{:?} against {:?}", f.position, t.position);
+        let sigma = f.uncertainty.as_ref().unwrap().position.unwrap();
+        assert!(
+            sigma.iter().all(|s| s.is_some_and(|s| s > 0.0 && s < 0.05)),
+            "{sigma:?}"
+        );
+    }
+    let with_positions = median(&axis_errors(&truth, &moved));
+    assert!(with_positions <= 0.2, "{with_positions}°");
+    // Held where the user put them, the rotations make up for the misplaced weights, and
+    // cannot.
+    let held = fit(r#"["rotation", "scale", "colour1", "colour2"]"#);
+    assert_eq!(
+        held.control_points[0].position,
+        start.control_points[0].position
+    );
+    let without = median(&axis_errors(&truth, &held));
+    assert!(
+        without > 5.0 * with_positions,
+        "{without}° against {with_positions}°"
+    );
 }
 
 #[test]

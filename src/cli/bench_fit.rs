@@ -81,6 +81,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         start: x0.clone(),
         neighbours: Vec::new(),
         photometric: None,
+        nearest: 0,
         ties: Vec::new(),
     };
     let start_cost = crate::fit::lm::NormalEquations::cost(&problem, &x0)

@@ -11,7 +11,9 @@
 //!    (`solver.levels = "crest"`), which see the vein spacing and placement;
 //! 4. **colours**: the palette in closed form from the photographs ([`colours`]).
 //!
-//! Positions stay where the user placed them. Parameters the observations cannot see are
+//! Positions stay where the user placed them unless `fit` lists `position`: then they join
+//! the crests stage at the finest turbulence level, the pixel stage after it, and the
+//! weights are rebuilt from them for the colours. Parameters the observations cannot see are
 //! found from the last Jacobian, held at their start (the solver never moves them) and
 //! reported with `null` uncertainty.
 
@@ -757,6 +759,7 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         start: Layout::for_texture(&[FitField::Rotation], points, kind).pack(set),
         neighbours: Vec::new(),
         photometric: None,
+        nearest: solver.nearest as usize,
         ties: Vec::new(),
     };
     let x = problem.start.clone();
@@ -916,6 +919,16 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let weighting =
         weights::Weighting::new(&positions, set.order, set.radius, solver.nearest as usize);
     let observations = Observations::new(dataset, &weighting, &sampling);
+    // The weights of a set's control points as they are now (they move if positions are
+    // fitted).
+    let weighting_at = |set: &ControlSet| {
+        let positions: Vec<glam::DVec3> = set
+            .control_points
+            .iter()
+            .map(|p| glam::DVec3::from_array(p.position))
+            .collect();
+        weights::Weighting::new(&positions, set.order, set.radius, solver.nearest as usize)
+    };
     let fields = &project.fit;
     let has = |f: FitField| fields.contains(&f);
     let mut log = StageLog::default();
@@ -988,6 +1001,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             start,
             neighbours: neighbours.clone(),
             photometric: None,
+            nearest: solver.nearest as usize,
             ties: ties.clone(),
         }
     };
@@ -1015,11 +1029,15 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         } else {
             String::new()
         };
+        // Turbulence once there are octaves; positions at the finest level alone, from
+        // the best geometry there is (they move only the weights' transitions).
+        let last = level + 1 == schedule.len();
         let usable = |fields: &[FitField]| -> Vec<FitField> {
             fields
                 .iter()
                 .copied()
                 .filter(|f| *f != FitField::Turbulence || octaves > 0)
+                .filter(|f| *f != FitField::Position || last)
                 .collect()
         };
         // 2. Directions: what the veins' directions see (first level only).
@@ -1142,7 +1160,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         let samples = colours::colour_samples(dataset, solver.colour_stride_px)?;
         let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
         let mut data = Pixels {
-            table: weighting.table(&positions),
+            table: weighting_at(&set).table(&positions),
             samples,
             scale: 0.0,
             palette: (Vec::new(), Vec::new()),
@@ -1153,7 +1171,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             }
             let palette = colours::solve_colours(
                 &Tcf::new(&set, project.pattern),
-                &weighting,
+                &weighting_at(&set),
                 &data.samples,
                 &linear_palette(&set, 1),
                 &linear_palette(&set, 2),
@@ -1250,6 +1268,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                     FitField::Scale => u.scale = Some(values),
                     FitField::Offset => u.offset = Some(values),
                     FitField::Turbulence => u.turbulence = Some(values[0]),
+                    FitField::Position => u.position = Some(values),
                     _ => {}
                 }
             }
@@ -1329,7 +1348,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         let (start1, start2) = (linear_palette(&set, 1), linear_palette(&set, 2));
         let fit = colours::solve_colours(
             &tcf,
-            &weighting,
+            &weighting_at(&set),
             &samples,
             &start1,
             &start2,

@@ -3,7 +3,13 @@
 //!
 //! **Parameters**, per control point in this order, for each field being fitted: rotation
 //! (3 angles, radians), scale as ln s (3, so it stays positive), offset (3, mesh units),
-//! turbulence τ (1, clipped at 0).
+//! turbulence τ (1, clipped at 0), position (3, mesh units, world frame).
+//!
+//! **Positions** move the weights: with `u_i = ln f_i` (a function of `P − c_i`),
+//! `b_i = A_i − A` per attribute and `e_i = ∇u_i − Σ_m w_m ∇u_m` (so `∇w_i = w_i e_i`),
+//! `∂A/∂c_i = −w_i b_i ∇u_i` and `∂∇A/∂c_i = −w_i (e_i b_i − ∇A) ∇u_iᵀ − w_i b_i H_i`, H_i the
+//! Hessian of u_i. While they are fitted, the weight tables are rebuilt from the set's
+//! positions at every evaluation.
 //!
 //! **Direction residuals** (two per sample): the model's vein direction in the image is
 //! `m = J (n × ∇φ)`, J the camera's ∂pixel/∂world; strokes are undirected, so the residual
@@ -20,6 +26,8 @@
 //! Every residual block r is robustly weighted: its cost is `½ σ² ρ(|r|²/σ²)` and its rows
 //! enter the normal equations scaled by `√ρ′`.
 
+use std::borrow::Cow;
+
 use glam::{DVec2, DVec3};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
@@ -32,8 +40,7 @@ use super::colours::ColourSample;
 use super::lm::{Curvature, Linearisation, NormalEquations};
 use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
 use super::observations::Observations;
-use super::weights::Row;
-use super::weights::WeightTable;
+use super::weights::{LogRow, Row, WeightTable, Weighting};
 
 /// Where the model has no vein direction or no phase gradient, the residual is this many
 /// scales: as wrong as a stroke can be, so a degenerate set (veins lying in the surface)
@@ -41,12 +48,17 @@ use super::weights::WeightTable;
 const UNDEFINED_RESIDUAL_SCALES: f64 = 10.0;
 
 /// The geometric fields a [`Layout`] can hold, in parameter order.
-pub const GEOMETRIC_FIELDS: [FitField; 4] = [
+pub const GEOMETRIC_FIELDS: [FitField; 5] = [
     FitField::Rotation,
     FitField::Scale,
     FitField::Offset,
     FitField::Turbulence,
+    FitField::Position,
 ];
+
+/// The parameter index of a position's x (y and z follow): past the local attributes, for
+/// a position is no attribute of the TCF at a point but moves the weights.
+pub const POSITION: usize = LOCAL;
 
 /// Fitted scales stay within this factor of the control set's radius, either way.
 pub const SCALE_RANGE: f64 = 1e9;
@@ -77,6 +89,7 @@ impl Layout {
                 FitField::Scale => locals.extend(index::SCALE..index::SCALE + 3),
                 FitField::Offset => locals.extend(index::OFFSET..index::OFFSET + 3),
                 FitField::Turbulence => locals.push(index::TURBULENCE),
+                FitField::Position => locals.extend(POSITION..POSITION + 3),
                 _ => {}
             }
         }
@@ -120,9 +133,14 @@ impl Layout {
         self.len() == 0
     }
 
-    /// The local attribute of parameter `k` of a point.
+    /// The local attribute of parameter `k` of a point ([`POSITION`] and on for positions).
     pub fn local(&self, k: usize) -> usize {
         self.locals[k]
+    }
+
+    /// Whether the control points' positions are parameters.
+    pub fn moves_positions(&self) -> bool {
+        self.fields.contains(&FitField::Position)
     }
 
     /// The parameter vector of a set.
@@ -130,11 +148,12 @@ impl Layout {
         let mut x = DVector::zeros(self.len());
         for (j, p) in set.control_points.iter().enumerate() {
             for (k, &local) in self.locals.iter().enumerate() {
-                let c = local % 3;
-                x[j * self.per_point() + k] = match field_of(local) {
+                let (field, c) = field_and_component(local);
+                x[j * self.per_point() + k] = match field {
                     FitField::Scale => p.scale[c].ln(),
                     FitField::Rotation => p.rotation[c].to_radians(),
                     FitField::Offset => p.offset[c],
+                    FitField::Position => p.position[c],
                     _ => p.turbulence,
                 };
             }
@@ -150,13 +169,15 @@ impl Layout {
         let ln_range = SCALE_RANGE.ln();
         for (j, p) in set.control_points.iter_mut().enumerate() {
             for (k, &local) in self.locals.iter().enumerate() {
-                let (v, c) = (x[j * self.per_point() + k], local % 3);
-                match field_of(local) {
+                let v = x[j * self.per_point() + k];
+                let (field, c) = field_and_component(local);
+                match field {
                     FitField::Scale => {
                         p.scale[c] = v.clamp(ln_radius - ln_range, ln_radius + ln_range).exp()
                     }
                     FitField::Rotation => p.rotation[c] = v.to_degrees(),
                     FitField::Offset => p.offset[c] = v,
+                    FitField::Position => p.position[c] = v,
                     _ => p.turbulence = v.max(0.0),
                 }
             }
@@ -164,26 +185,23 @@ impl Layout {
     }
 }
 
-/// The field and component of a local attribute index.
+/// The field and component of a local attribute index (or [`POSITION`] and on).
 pub fn field_and_component(local: usize) -> (FitField, usize) {
-    let field = field_of(local);
-    (
-        field,
-        if field == FitField::Turbulence {
-            0
-        } else {
-            local % 3
-        },
-    )
+    match field_of(local) {
+        FitField::Turbulence => (FitField::Turbulence, 0),
+        FitField::Position => (FitField::Position, local - POSITION),
+        field => (field, local % 3),
+    }
 }
 
-/// The field a local attribute index belongs to (its component is `local % 3`).
+/// The field a local attribute index (or [`POSITION`] and on) belongs to.
 fn field_of(local: usize) -> FitField {
     match local {
         l if l < index::ROTATION => FitField::Offset,
         l if l < index::SCALE => FitField::Rotation,
         l if l < index::TURBULENCE => FitField::Scale,
-        _ => FitField::Turbulence,
+        l if l < POSITION => FitField::Turbulence,
+        _ => FitField::Position,
     }
 }
 
@@ -281,6 +299,9 @@ pub struct GeometricProblem<'a> {
     pub neighbours: Vec<(usize, usize)>,
     /// Photograph pixels, when the stage fits the geometry to them too.
     pub photometric: Option<Photometric<'a>>,
+    /// The K nearest control points kept in the weight tables rebuilt while positions are
+    /// fitted (0: all), as in the observations' own.
+    pub nearest: usize,
     /// Pairs of coincident control points: no observation can tell them apart, so every
     /// parameter of the one is tied to the same of the other (weight [`TIE_WEIGHT`]).
     pub ties: Vec<(usize, usize)>,
@@ -301,6 +322,23 @@ struct Rows {
     cost: f64,
 }
 
+/// The derivatives of a sample's phase, phase gradient (world frame, per mesh unit) and
+/// texture value with respect to one parameter.
+#[derive(Debug, Clone, Copy, Default)]
+struct Column {
+    phase: f64,
+    gradient: DVec3,
+    value: f64,
+}
+
+/// The weight tables a stage evaluates with: the observations' own, or rebuilt from the
+/// set's positions while they are fitted.
+struct Tables<'t> {
+    directions: Cow<'t, WeightTable>,
+    levels: Cow<'t, WeightTable>,
+    pixels: Option<Cow<'t, WeightTable>>,
+}
+
 /// The parameter columns of the control points `points` (sorted, each point's block).
 fn columns_of(points: &[u32], per_point: usize) -> Vec<usize> {
     points
@@ -315,6 +353,105 @@ impl GeometricProblem<'_> {
         let mut set = self.base.clone();
         self.layout.unpack(x, &mut set);
         set
+    }
+
+    /// The weight tables at the set `set` (with `ln f`'s derivatives if `with_jacobian`).
+    fn tables(&self, set: &ControlSet, with_jacobian: bool) -> Tables<'_> {
+        let obs = self.observations;
+        if !self.layout.moves_positions() {
+            return Tables {
+                directions: Cow::Borrowed(&obs.direction_weights),
+                levels: Cow::Borrowed(&obs.level_weights),
+                pixels: self.photometric.as_ref().map(|p| Cow::Borrowed(&p.weights)),
+            };
+        }
+        let positions: Vec<DVec3> = set
+            .control_points
+            .iter()
+            .map(|p| DVec3::from_array(p.position))
+            .collect();
+        let weighting = Weighting::new(&positions, set.order, set.radius, self.nearest);
+        let table = |samples: Vec<DVec3>| {
+            Cow::Owned(if with_jacobian {
+                weighting.moving_table(&samples)
+            } else {
+                weighting.table(&samples)
+            })
+        };
+        Tables {
+            directions: table(obs.directions.iter().map(|s| s.position).collect()),
+            levels: table(obs.levels.iter().map(|s| s.position).collect()),
+            pixels: self
+                .photometric
+                .as_ref()
+                .map(|p| table(p.samples.iter().map(|s| s.position).collect())),
+        }
+    }
+
+    /// The derivatives of φ, ∇φ and v at a sample (local derivatives `l`, weight row
+    /// `row`, and `log` from a moving table when positions are fitted) with respect to
+    /// every parameter of every point of the row, point by point.
+    fn columns(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        factors: &[f64],
+        row: Row,
+        log: Option<LogRow>,
+        l: &LocalDerivatives,
+    ) -> Vec<Column> {
+        let (points, w, gw) = row;
+        let per_point = self.layout.per_point();
+        // For positions: the interpolated attributes, Σ w ∇ln f and Σ ∂φ/∂A ∇A.
+        let moving = log.map(|log| {
+            let (a, ga) = Self::interpolate(attributes, row);
+            let mean = log
+                .0
+                .iter()
+                .zip(w)
+                .fold(DVec3::ZERO, |s, (g, w)| s + *g * *w);
+            let gamma = (0..LOCAL).fold(DVec3::ZERO, |s, m| s + ga[m] * l.dphase[m]);
+            (log, a, mean, gamma)
+        });
+        let mut out = vec![Column::default(); points.len() * per_point];
+        for (e, (&j, (&w, &gw))) in points.iter().zip(w.iter().zip(gw)).enumerate() {
+            let j = j as usize;
+            // ∂φ, ∂∇φ, ∂v of this point's position: Σ over attributes of their derivatives
+            // times b = A_j − A (module docs).
+            let position = moving.as_ref().map(|(log, a, mean, gamma)| {
+                let (mut phase, mut gradient, mut value) = (0.0, DVec3::ZERO, 0.0);
+                for m in 0..LOCAL {
+                    let b = attributes[j][m] - a[m];
+                    phase += l.dphase[m] * b;
+                    gradient += l.dphase_gradient[m] * b;
+                    value += l.dvalue[m] * b;
+                }
+                let (grad_u, hessian_u) = (log.0[e], log.1[e]);
+                let lead = gradient + (grad_u - *mean) * phase - *gamma;
+                (phase, value, grad_u, hessian_u, lead)
+            });
+            for k in 0..per_point {
+                let local = self.layout.local(k);
+                out[e * per_point + k] = if local >= POSITION {
+                    let c = local - POSITION;
+                    position.map_or(
+                        Column::default(),
+                        |(phase, value, grad_u, hessian, lead)| Column {
+                            phase: -w * phase * grad_u[c],
+                            gradient: -(lead * grad_u[c] + hessian.col(c) * phase) * w,
+                            value: -w * value * grad_u[c],
+                        },
+                    )
+                } else {
+                    let f = factors[j * per_point + k];
+                    Column {
+                        phase: w * l.dphase[local] * f,
+                        gradient: (l.dphase_gradient[local] * w + gw * l.dphase[local]) * f,
+                        value: w * l.dvalue[local] * f,
+                    }
+                };
+            }
+        }
+        out
     }
 
     /// The local attributes at a sample whose weight row is `row`.
@@ -381,19 +518,20 @@ impl GeometricProblem<'_> {
     fn rows(&self, x: &DVector<f64>, with_jacobian: bool) -> Vec<Rows> {
         let set = self.set_at(x);
         let (attributes, factors) = point_attributes(&set, &self.layout);
+        let tables = self.tables(&set, with_jacobian);
         let obs = self.observations;
         let s = &self.settings;
         let per_point = self.layout.per_point();
         let mut blocks: Vec<Rows> = Vec::new();
         if s.directions {
             blocks.par_extend(obs.directions.par_iter().enumerate().map(|(i, sample)| {
-                let row = obs.direction_weights.row(i);
+                let row = tables.directions.row(i);
                 let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
                 let mut rows = Rows::default();
                 if l.phase.is_none() {
                     return rows;
                 }
-                let (points, w, gw) = row;
+                let points = row.0;
                 let width = points.len() * per_point;
                 if with_jacobian {
                     rows.columns = columns_of(points, per_point);
@@ -433,15 +571,12 @@ impl GeometricProblem<'_> {
                     );
                     let e0 = (ax * u0x + ay * u0y) * root;
                     let e1 = (ax * u1x + ay * u1y) * root;
+                    let columns =
+                        self.columns(&attributes, &factors, row, tables.directions.log_row(i), &l);
                     let mut jac = vec![0.0; 2 * width];
-                    for (e, (&j, (w, gw))) in points.iter().zip(w.iter().zip(gw)).enumerate() {
-                        for k in 0..per_point {
-                            let a = self.layout.local(k);
-                            let dg = l.dphase_gradient[a] * *w + *gw * l.dphase[a];
-                            let f = factors[j as usize * per_point + k];
-                            jac[e * per_point + k] = e0.dot(dg) * f;
-                            jac[width + e * per_point + k] = e1.dot(dg) * f;
-                        }
+                    for (c, column) in columns.iter().enumerate() {
+                        jac[c] = e0.dot(column.gradient);
+                        jac[width + c] = e1.dot(column.gradient);
                     }
                     rows.jacobian = jac;
                 }
@@ -461,7 +596,7 @@ impl GeometricProblem<'_> {
                     points.extend(
                         range
                             .clone()
-                            .flat_map(|i| obs.level_weights.row(i).0.iter().copied()),
+                            .flat_map(|i| tables.levels.row(i).0.iter().copied()),
                     );
                     points.sort_unstable();
                     points.dedup();
@@ -477,7 +612,7 @@ impl GeometricProblem<'_> {
                 let mut undefined: Vec<(f64, f64)> = Vec::new();
                 for i in range {
                     let sample = &obs.levels[i];
-                    let row = obs.level_weights.row(i);
+                    let row = tables.levels.row(i);
                     let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
                     let Some(phi) = l.phase else { continue };
                     let [ga, gb] = sample.image_gradient_rows;
@@ -498,17 +633,15 @@ impl GeometricProblem<'_> {
                         dphi = vec![0.0; width];
                         dg = vec![0.0; width];
                         let unit = image_gradient / g;
-                        let (row_points, w, gw) = row;
-                        for (&j, (w, gw)) in row_points.iter().zip(w.iter().zip(gw)) {
+                        let columns =
+                            self.columns(&attributes, &factors, row, tables.levels.log_row(i), &l);
+                        for (e, &j) in row.0.iter().enumerate() {
                             let c = slot(j) * per_point;
                             for k in 0..per_point {
-                                let a = self.layout.local(k);
-                                let f = factors[j as usize * per_point + k];
-                                dphi[c + k] = w * l.dphase[a] * f;
-                                let d_gradient = l.dphase_gradient[a] * *w + *gw * l.dphase[a];
-                                dg[c + k] = unit
-                                    .dot(DVec2::new(ga.dot(d_gradient), gb.dot(d_gradient)))
-                                    * f;
+                                let column = &columns[e * per_point + k];
+                                dphi[c + k] = column.phase;
+                                let d = column.gradient;
+                                dg[c + k] = unit.dot(DVec2::new(ga.dot(d), gb.dot(d)));
                             }
                         }
                     }
@@ -569,16 +702,19 @@ impl GeometricProblem<'_> {
                 rows
             }));
         }
-        if let Some(photometric) = &self.photometric {
+        if let (Some(photometric), Some(table)) = (&self.photometric, &tables.pixels) {
             blocks.par_extend(
                 photometric
                     .samples
                     .par_iter()
                     .enumerate()
                     .map(|(i, sample)| {
-                        let row = photometric.weights.row(i);
+                        let row = table.row(i);
                         let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
-                        self.pixel_rows(photometric, sample, row, &l, &factors, with_jacobian)
+                        let log = table.log_row(i);
+                        let columns = with_jacobian
+                            .then(|| self.columns(&attributes, &factors, row, log, &l));
+                        self.pixel_rows(photometric, sample, (row, log), &l, columns)
                     }),
             );
         }
@@ -598,15 +734,19 @@ impl GeometricProblem<'_> {
                 });
             }
         }
+        // Every parameter of a point against the same of the other; positions only where
+        // tied, for neighbours are not meant to meet.
         let pairs = [
-            (s.smoothness_weight, &self.neighbours),
-            (TIE_WEIGHT, &self.ties),
+            (s.smoothness_weight, &self.neighbours, false),
+            (TIE_WEIGHT, &self.ties, true),
         ];
-        for (weight, pairs) in pairs.into_iter().filter(|(w, p)| *w > 0.0 && !p.is_empty()) {
-            // Every parameter of a point against the same of the other.
+        for (weight, pairs, positions) in pairs
+            .into_iter()
+            .filter(|(w, p, _)| *w > 0.0 && !p.is_empty())
+        {
             let root = weight.sqrt();
             for &(a, b) in pairs {
-                for k in 0..per_point {
+                for k in (0..per_point).filter(|&k| positions || self.layout.local(k) < POSITION) {
                     let (ia, ib) = (a * per_point + k, b * per_point + k);
                     let r = root * (x[ia] - x[ib]);
                     blocks.push(Rows {
@@ -630,15 +770,16 @@ impl GeometricProblem<'_> {
     }
 
     /// The residual block of one pixel of `photometric`, from the local derivatives `l` at its
-    /// surface point (weight row `row`).
+    /// surface point (weight row `row`, and `ln f`'s derivatives when positions move), with
+    /// its Jacobian if given the `columns`. A position moves the palette's weights too:
+    /// `∂C/∂c_j = −w_j (C_j − C) ∇ln f_j`.
     fn pixel_rows(
         &self,
         photometric: &Photometric,
         sample: &ColourSample,
-        row: Row,
+        (row, log): (Row, Option<LogRow>),
         l: &LocalDerivatives,
-        factors: &[f64],
-        with_jacobian: bool,
+        columns: Option<Vec<Column>>,
     ) -> Rows {
         let (points, w, _) = row;
         let (mut c1, mut c2) = ([0.0; 3], [0.0; 3]);
@@ -662,18 +803,27 @@ impl GeometricProblem<'_> {
             cost: 0.5 * photometric.weight * rho,
             ..Rows::default()
         };
-        if with_jacobian {
+        if let Some(columns) = columns {
             let per_point = self.layout.per_point();
-            let width = points.len() * per_point;
+            let width = columns.len();
             rows.columns = columns_of(points, per_point);
             let mut jacobian = vec![0.0; 3 * width];
-            for (e, (&j, w)) in points.iter().zip(w).enumerate() {
-                for k in 0..per_point {
-                    let dv =
-                        w * l.dvalue[self.layout.local(k)] * factors[j as usize * per_point + k];
-                    for c in 0..3 {
-                        jacobian[c * width + e * per_point + k] = root * f * (c2[c] - c1[c]) * dv;
+            for (i, column) in columns.iter().enumerate() {
+                let (e, local) = (i / per_point, self.layout.local(i % per_point));
+                // ∂(w_j)/∂c_j's share of the palette: −w_j ∇ln f_j times the colours'
+                // departure from their interpolation.
+                let palette_shift = match log {
+                    Some((gradients, _)) if local >= POSITION => {
+                        -w[e] * gradients[e][local - POSITION]
                     }
+                    _ => 0.0,
+                };
+                let j = points[e] as usize;
+                for c in 0..3 {
+                    let dc1 = palette_shift * (photometric.colour1[j][c] - c1[c]);
+                    let dc2 = palette_shift * (photometric.colour2[j][c] - c2[c]);
+                    let d = (1.0 - l.value) * dc1 + l.value * dc2 + (c2[c] - c1[c]) * column.value;
+                    jacobian[c * width + i] = root * f * d;
                 }
             }
             rows.jacobian = jacobian;
@@ -730,6 +880,7 @@ impl GeometricProblem<'_> {
     pub fn level_distances(&self, x: &DVector<f64>) -> Vec<Option<f64>> {
         let set = self.set_at(x);
         let (attributes, _) = point_attributes(&set, &self.layout);
+        let tables = self.tables(&set, false);
         let obs = self.observations;
         let mut levels = vec![None; obs.levels.len()];
         for stroke in &obs.strokes {
@@ -738,12 +889,8 @@ impl GeometricProblem<'_> {
                 .clone()
                 .filter_map(|i| {
                     let sample = &obs.levels[i];
-                    let l = self.evaluate(
-                        &attributes,
-                        sample.position,
-                        obs.level_weights.row(i),
-                        false,
-                    );
+                    let l =
+                        self.evaluate(&attributes, sample.position, tables.levels.row(i), false);
                     let g = DVec2::new(
                         sample.image_gradient_rows[0].dot(l.phase_gradient),
                         sample.image_gradient_rows[1].dot(l.phase_gradient),
@@ -773,6 +920,7 @@ impl GeometricProblem<'_> {
     pub fn model_directions(&self, x: &DVector<f64>) -> Vec<Option<DVec2>> {
         let set = self.set_at(x);
         let (attributes, _) = point_attributes(&set, &self.layout);
+        let tables = self.tables(&set, false);
         let obs = self.observations;
         obs.directions
             .par_iter()
@@ -781,7 +929,7 @@ impl GeometricProblem<'_> {
                 let l = self.evaluate(
                     &attributes,
                     sample.position,
-                    obs.direction_weights.row(i),
+                    tables.directions.row(i),
                     false,
                 );
                 l.phase?;

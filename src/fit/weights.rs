@@ -1,18 +1,22 @@
-//! The weights of the control points at every sample, fixed while attributes are fitted
-//! (positions do not move): all of them, or only the K nearest, renormalised over those.
+//! The weights of the control points at every sample: all of them, or only the K nearest,
+//! renormalised over those. Fixed while attributes are fitted; rebuilt at every evaluation,
+//! with each point's `∇ln f` and its Hessian, while positions are
+//! ([`Weighting::moving_table`]).
 //!
 //! Weights are computed in the log domain, `ln f_i = −softplus(k ln d_i²)` with
 //! `d_i² = |P − c_i|² / ρ²`, normalised by a max-shifted softmax, so no distance or order
 //! overflows (SPEC §3.1's weights, exactly, when all points are kept). Their gradients are
 //! `∇w_i = w_i (∇ln f_i − Σ_j w_j ∇ln f_j)` with `∇ln f_i = −σ(k ln d_i²) · 2k (P − c_i) /
-//! (ρ² d_i²)`.
+//! (ρ² d_i²)`, and since `ln f_i` depends on `P − c_i` alone, `∂ln f_i/∂c_i = −∇ln f_i`: with
+//! `∇ln f_i = a δ` (δ = P − c_i) its Hessian is
+//! `a I − 4kσ (k (1 − σ) − 1) δδᵀ / |δ|⁴`, σ the logistic of `k ln d_i²`.
 //!
 //! With K nearest, the weight left out at a sample is at most `E / (S + E)`, S the kept
 //! `Σ f`, `E = (N − K) f_{K+1}` (no left-out point is nearer than the (K+1)-th): the table
 //! keeps the largest and the mean of that bound over its samples, and the weight left out
 //! as computed exactly at a thousand of them.
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
@@ -24,6 +28,10 @@ pub struct WeightTable {
     points: Vec<u32>,
     weights: Vec<f64>,
     gradients: Vec<DVec3>,
+    /// Per entry of a [`Weighting::moving_table`] (else empty): `∇ln f` of the point at the
+    /// sample, per mesh unit, and its Hessian, per squared mesh unit.
+    log_gradients: Vec<DVec3>,
+    log_hessians: Vec<DMat3>,
     /// Largest bound on the weight left out at a sample (0 when all are kept).
     pub neglected_max: f64,
     /// Mean of that bound.
@@ -40,6 +48,20 @@ pub const MEASURED_SAMPLES: usize = 1000;
 
 /// One sample's row: control points, weights, gradients.
 pub type Row<'a> = (&'a [u32], &'a [f64], &'a [DVec3]);
+
+/// One sample's row of a [`Weighting::moving_table`]: per kept point `∇ln f` and its Hessian.
+pub type LogRow<'a> = (&'a [DVec3], &'a [DMat3]);
+
+/// A sample's row as computed: kept points, weights, weight gradients, `∇ln f` and Hessians
+/// of `ln f` (empty unless asked), the bound on the weight left out.
+struct RowData {
+    kept: Vec<u32>,
+    weights: Vec<f64>,
+    gradients: Vec<DVec3>,
+    log_gradients: Vec<DVec3>,
+    log_hessians: Vec<DMat3>,
+    neglected: f64,
+}
 
 /// How the weights of a set are computed.
 pub struct Weighting {
@@ -99,6 +121,30 @@ impl Weighting {
         self.positions.is_empty()
     }
 
+    /// The control points' positions.
+    pub fn positions(&self) -> &[DVec3] {
+        &self.positions
+    }
+
+    /// The Hessian of `ln f` of point `i` at `p` (0 at the point itself, where it is 0 for
+    /// k > 1 and undefined below).
+    fn log_hessian(&self, i: usize, p: DVec3) -> DMat3 {
+        let delta = p - self.positions[i];
+        let rho2 = self.radius * self.radius;
+        let d2 = delta.length_squared() / rho2;
+        if d2 == 0.0 {
+            return DMat3::ZERO;
+        }
+        let k = self.order;
+        let u = k * d2.ln();
+        let (sigma, rest) = (logistic(u), logistic(-u));
+        let length2 = rho2 * d2;
+        let a = -2.0 * k * sigma / length2;
+        let q = -4.0 * k * sigma * (k * rest - 1.0) / (length2 * length2);
+        let outer = DMat3::from_cols(delta * delta.x, delta * delta.y, delta * delta.z);
+        DMat3::from_diagonal(DVec3::splat(a)) + outer * q
+    }
+
     /// `ln f` and `∇ln f` of point `i` at `p`.
     fn log_basis(&self, i: usize, p: DVec3) -> (f64, DVec3) {
         let delta = p - self.positions[i];
@@ -112,8 +158,9 @@ impl Weighting {
         (-softplus(u), gradient)
     }
 
-    /// The kept points at `p`, their weights and gradients, and the bound on the rest.
-    fn row(&self, p: DVec3) -> (Vec<u32>, Vec<f64>, Vec<DVec3>, f64) {
+    /// The kept points at `p`, their weights and gradients (and `ln f`'s derivatives if
+    /// `moving`), and the bound on the rest.
+    fn row(&self, p: DVec3, moving: bool) -> RowData {
         let (kept, next): (Vec<u32>, Option<u32>) = match &self.tree {
             None => ((0..self.positions.len() as u32).collect(), None),
             Some(tree) => {
@@ -151,25 +198,55 @@ impl Weighting {
                 * (self.log_basis(j as usize, p).0 - top).exp();
             e / (sum + e)
         });
-        (kept, weights, gradients, neglected)
+        let (log_gradients, log_hessians) = if moving {
+            (
+                logs.iter().map(|l| l.1).collect(),
+                kept.iter()
+                    .map(|&i| self.log_hessian(i as usize, p))
+                    .collect(),
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        RowData {
+            kept,
+            weights,
+            gradients,
+            log_gradients,
+            log_hessians,
+            neglected,
+        }
     }
 
     /// The table at `samples`.
     pub fn table(&self, samples: &[DVec3]) -> WeightTable {
-        let rows: Vec<_> = samples.par_iter().map(|p| self.row(*p)).collect();
+        self.build(samples, false)
+    }
+
+    /// The table at `samples` with every entry's `∇ln f` and Hessian of `ln f`, for
+    /// derivatives with respect to the control points' positions
+    /// ([`WeightTable::log_row`]).
+    pub fn moving_table(&self, samples: &[DVec3]) -> WeightTable {
+        self.build(samples, true)
+    }
+
+    fn build(&self, samples: &[DVec3], moving: bool) -> WeightTable {
+        let rows: Vec<RowData> = samples.par_iter().map(|p| self.row(*p, moving)).collect();
         let mut table = WeightTable {
             offsets: Vec::with_capacity(samples.len() + 1),
             ..WeightTable::default()
         };
         table.offsets.push(0);
         let mut neglected_sum = 0.0;
-        for (points, weights, gradients, neglected) in rows {
-            table.points.extend(points);
-            table.weights.extend(weights);
-            table.gradients.extend(gradients);
+        for row in rows {
+            table.points.extend(row.kept);
+            table.weights.extend(row.weights);
+            table.gradients.extend(row.gradients);
+            table.log_gradients.extend(row.log_gradients);
+            table.log_hessians.extend(row.log_hessians);
             table.offsets.push(table.points.len());
-            table.neglected_max = table.neglected_max.max(neglected);
-            neglected_sum += neglected;
+            table.neglected_max = table.neglected_max.max(row.neglected);
+            neglected_sum += row.neglected;
         }
         if !samples.is_empty() {
             table.neglected_mean = neglected_sum / samples.len() as f64;
@@ -206,6 +283,19 @@ impl WeightTable {
             &self.weights[range.clone()],
             &self.gradients[range],
         )
+    }
+
+    /// Sample `i`'s `∇ln f` and Hessians of `ln f`, per kept point, if the table was built
+    /// by [`Weighting::moving_table`].
+    pub fn log_row(&self, i: usize) -> Option<LogRow<'_>> {
+        if self.log_gradients.is_empty() {
+            return None;
+        }
+        let range = self.offsets[i]..self.offsets[i + 1];
+        Some((
+            &self.log_gradients[range.clone()],
+            &self.log_hessians[range],
+        ))
     }
 
     /// The weight of control point `j` at sample `i` (0 if not kept).
@@ -268,6 +358,47 @@ mod tests {
             }
             assert_eq!(t.neglected_max, 0.0);
         }
+    }
+
+    #[test]
+    fn a_moving_table_carries_the_derivatives_of_ln_f() {
+        let positions = points(6);
+        let samples = [DVec3::new(0.3, -0.2, 0.5), DVec3::new(2.0, 1.5, -1.0)];
+        for (order, radius) in [(2.0, 1.0), (2.5, 0.7), (0.7, 2.0), (40.0, 3.0)] {
+            let weighting = Weighting::new(&positions, order, radius, 0);
+            let table = weighting.moving_table(&samples);
+            assert_eq!(table.row(0), weighting.table(&samples).row(0));
+            let h = 1e-6;
+            for (i, p) in samples.iter().enumerate() {
+                let (gradients, hessians) = table.log_row(i).unwrap();
+                for j in 0..positions.len() {
+                    for c in 0..3 {
+                        let mut e = DVec3::ZERO;
+                        e[c] = h;
+                        let (up, gp) = weighting.log_basis(j, *p + e);
+                        let (um, gm) = weighting.log_basis(j, *p - e);
+                        let g = gradients[j][c];
+                        assert!(((up - um) / (2.0 * h) - g).abs() < 1e-6 * (1.0 + g.abs()));
+                        let column = (gp - gm) / (2.0 * h);
+                        let reference = hessians[j].col(c);
+                        assert!(
+                            (column - reference).length() < 1e-6 * (1.0 + reference.length()),
+                            "k {order}: {column} against {reference}"
+                        );
+                    }
+                }
+            }
+            // At a control point itself: finite.
+            let at = weighting.moving_table(&positions[..1]);
+            let (g, hs) = at.log_row(0).unwrap();
+            assert!(g.iter().all(|v| v.is_finite()) && hs.iter().all(|m| m.is_finite()));
+        }
+        assert!(
+            Weighting::new(&positions, 2.0, 1.0, 0)
+                .table(&samples)
+                .log_row(0)
+                .is_none()
+        );
     }
 
     #[test]
