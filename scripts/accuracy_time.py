@@ -11,7 +11,7 @@ command, as a user pays it); `tcf verify` then measures the fit against truth.js
                         stage on or off), levels (free or crest), nearest (K nearest control
                         points, 0 = exact weights), tolerance
 
-plus three presets (quick preview, normal, final). Writes OUT/accuracy_time.csv (one row per
+plus two presets (quick preview, final; the normal fit is the defaults). Writes OUT/accuracy_time.csv (one row per
 fit) and OUT/accuracy_time.svg (vein-axis error against time, Pareto front marked, one panel
 per scene). Usage: scripts/accuracy_time.py [--out docs/study] [--scenes sphere-sine,...]
 [--plot-only]. Takes about 5 minutes on two cores.
@@ -38,16 +38,15 @@ SOLVER_KNOBS = [
     ("colour_stride_px", [2, 8, 16]),
     ("photometric_weight", [0.0]),
     ("levels", ["free"]),
-    ("tolerance", [1e-2, 1e-4, 1e-6]),
+    ("tolerance", [1e-2, 1e-4, 1e-10]),
 ]
 # Data knobs, re-simulated.
 STROKE_COUNTS = [5, 10, 60]
 RESOLUTIONS = [0.5, 2.0]
-# Presets a user might pick, measured like the rest.
+# Presets a user might pick, measured like the rest (the normal fit is the defaults).
 PRESETS = {
     "preset quick": {"sample_spacing_px": 16.0, "colour_stride_px": 16, "photometric_weight": 0.0,
                      "tolerance": 1e-2},
-    "preset normal": {"tolerance": 1e-6},
     "preset final": {"sample_spacing_px": 2.0, "colour_stride_px": 2},
 }
 # Parameters per camera model that scale with the image (focal lengths, principal point).

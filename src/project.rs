@@ -306,7 +306,7 @@ impl Default for Solver {
             max_view_angle_deg: 75.0,
             levels: Levels::Crest,
             max_iterations: 100,
-            tolerance: 1e-10,
+            tolerance: 1e-6,
             prior_weight: 0.0,
             smoothness_weight: 0.0,
             photometric_weight: 1.0,

@@ -805,6 +805,6 @@ fn a_looser_tolerance_stops_the_stages_sooner() {
     let loose = iterations(r#"{"fit": ["rotation"], "solver": {"tolerance": 0.01}}"#);
     assert!(
         loose < strict,
-        "{loose} iterations at 1e-2, {strict} at 1e-10"
+        "{loose} iterations at 1e-2, {strict} at the default 1e-6"
     );
 }
