@@ -6,11 +6,18 @@
 //!   pair-evaluations per second.
 //! * `full/N`: the whole TCF (attributes, texture space, the sine pattern, colour), k = 2.
 //! * `marble`: full marble colours (16 control points, turbulence, six octaves) per second.
+//! * `peak/fma`: the compiled-loop limit of this machine, f64 FLOPs per second: independent
+//!   fused multiply-adds on every core, in the widest vectors the processor has, as a loop
+//!   compiled like tcf's kernels reaches it (the share of it the pairs reach is printed by
+//!   `scripts/bench-peers.sh`).
 //!
 //! Run with `cargo bench --bench tcf_eval`.
 
+#![allow(unsafe_code)] // The peak loop calls intrinsics of the detected instruction set.
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use glam::DVec3;
+use rayon::prelude::*;
 use tcf::tcf::{ControlPoint, ControlSet, Evaluation, Scratch, Tcf};
 use tcf::texture::{PatternParams, TextureKind};
 
@@ -64,7 +71,84 @@ fn points(count: usize) -> Vec<DVec3> {
         .collect()
 }
 
+/// Independent chains of fused multiply-adds, so none waits on another.
+const CHAINS: usize = 16;
+/// Multiply-adds per chain and lane in one call.
+const ROUNDS: usize = 1 << 20;
+
+/// `ROUNDS` rounds of `CHAINS` vector multiply-adds in the widest vectors the processor
+/// has; returns the FLOPs done and a sum of the chains (so none of the work can be
+/// dropped). Written with intrinsics: LLVM turns the same loop over arrays into scalar
+/// multiply-adds.
+fn fma_rounds(seed: f64) -> (u64, f64) {
+    use std::arch::x86_64::*;
+    /// One round per chain, 8 lanes.
+    #[target_feature(enable = "avx512f")]
+    fn wide(seed: f64) -> f64 {
+        let (a, b) = (_mm512_set1_pd(0.999_999), _mm512_set1_pd(1e-7));
+        let mut acc = [_mm512_set1_pd(seed); CHAINS];
+        for _ in 0..ROUNDS {
+            for v in &mut acc {
+                *v = _mm512_fmadd_pd(*v, a, b);
+            }
+        }
+        _mm512_reduce_add_pd(
+            acc.into_iter()
+                .fold(_mm512_setzero_pd(), |s, v| _mm512_add_pd(s, v)),
+        )
+    }
+    /// One round per chain, 4 lanes.
+    #[target_feature(enable = "avx2,fma")]
+    fn narrow(seed: f64) -> f64 {
+        let (a, b) = (_mm256_set1_pd(0.999_999), _mm256_set1_pd(1e-7));
+        let mut acc = [_mm256_set1_pd(seed); CHAINS];
+        for _ in 0..ROUNDS {
+            for v in &mut acc {
+                *v = _mm256_fmadd_pd(*v, a, b);
+            }
+        }
+        let mut lanes = [0.0; 4];
+        for v in acc {
+            let mut out = [0.0; 4];
+            // SAFETY: `out` holds the 4 doubles the store writes.
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr(), v) };
+            (0..4).for_each(|l| lanes[l] += out[l]);
+        }
+        lanes.iter().sum()
+    }
+    let flops = |lanes: usize| (ROUNDS * CHAINS * lanes * 2) as u64;
+    if is_x86_feature_detected!("avx512f") {
+        // SAFETY: the processor has AVX-512F (checked above).
+        (flops(8), unsafe { wide(seed) })
+    } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        // SAFETY: the processor has AVX2 and FMA (checked above).
+        (flops(4), unsafe { narrow(seed) })
+    } else {
+        let mut acc = [seed; CHAINS];
+        for _ in 0..ROUNDS {
+            for v in &mut acc {
+                *v = v.mul_add(0.999_999, 1e-7);
+            }
+        }
+        (flops(1), acc.iter().sum())
+    }
+}
+
 fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("peak");
+    group.sample_size(10);
+    let threads = rayon::current_num_threads();
+    group.throughput(Throughput::Elements(threads as u64 * fma_rounds(0.0).0));
+    group.bench_function("fma", |b| {
+        b.iter(|| {
+            (0..threads)
+                .into_par_iter()
+                .map(|t| fma_rounds(t as f64).1)
+                .sum::<f64>()
+        })
+    });
+    group.finish();
+
     let pts = points(1_000_000);
     let mut out = vec![
         Evaluation {

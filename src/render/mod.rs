@@ -17,7 +17,7 @@ use crate::geometry::bvh::{Bvh, Hit, Ray};
 use crate::geometry::camera::PosedCamera;
 use crate::geometry::mesh::Mesh;
 use crate::project::{Lambert, Photos};
-use crate::tcf::{Scratch, Tcf, bump_normal};
+use crate::tcf::{Evaluation, Scratch, Tcf, bump_normal};
 
 pub use scene::Scene;
 
@@ -152,6 +152,21 @@ impl RowRays {
     }
 }
 
+/// The colours of one image row's samples, kept between rows like [`RowRays`]: surface
+/// points first, then their TCF colours in groups of lanes ([`Tcf::evaluate_many`]), then
+/// the light.
+#[derive(Debug, Default)]
+struct RowShading {
+    /// Every sample's surface point (`None`: no ray, or it missed).
+    surfaces: Vec<Option<SurfacePoint>>,
+    /// The positions of the surface points that exist, in order.
+    positions: Vec<DVec3>,
+    /// The TCF at each of them.
+    values: Vec<Evaluation>,
+    /// Every sample's linear colour.
+    colours: Vec<Rgb>,
+}
+
 /// Shadow rays start this far off the surface, relative to the mesh's size: far above
 /// rounding (1e-16) and far below any feature a photograph resolves.
 const SHADOW_OFFSET_RELATIVE: f64 = 1e-7;
@@ -253,29 +268,57 @@ impl Renderer<'_> {
         }
     }
 
-    /// The linear colour seen along a ray whose first hit is `hit`.
-    pub fn shade(&self, ray: &Ray, hit: Option<Hit>, scratch: &mut Scratch) -> Rgb {
-        let Some(hit) = hit else {
-            return self.effects.background;
-        };
-        let surface = surface_point(self.mesh, ray, hit);
-        let (colour, normal) = if self.effects.bump > 0.0 {
-            let e = self.tcf.evaluate_with_gradient(surface.position, scratch);
-            (
-                e.colour,
-                bump_normal(surface.shading_normal, e.value_gradient, self.effects.bump),
-            )
-        } else {
-            (
-                self.tcf.evaluate(surface.position, scratch).colour,
-                surface.shading_normal,
-            )
-        };
-        if self.effects.shading.is_none() {
-            return colour;
+    /// The linear colour seen along each of a row's rays (`rays`, cast), into
+    /// `row.colours`: the background where a ray misses, else the TCF's colour, bent by
+    /// bump mapping and lit as the effects say.
+    fn shade_row(&self, rays: &RowRays, row: &mut RowShading, scratch: &mut Scratch) {
+        row.surfaces.clear();
+        row.surfaces
+            .extend(rays.results().map(|(ray, hit)| match (ray, hit) {
+                (Some(ray), Some(hit)) => Some(surface_point(self.mesh, ray, hit)),
+                _ => None,
+            }));
+        let bump = self.effects.bump > 0.0;
+        row.positions.clear();
+        row.values.clear();
+        if !bump {
+            row.positions
+                .extend(row.surfaces.iter().flatten().map(|s| s.position));
+            row.values.resize(
+                row.positions.len(),
+                Evaluation {
+                    value: 0.0,
+                    colour: [0.0; 3],
+                },
+            );
+            self.tcf
+                .evaluate_many(&row.positions, &mut row.values, scratch);
         }
-        let factor = light_factor(self.effects, self.bvh, self.shadow_offset, &surface, normal);
-        colour.map(|c| c * factor)
+        let mut values = row.values.iter();
+        row.colours.clear();
+        for surface in &row.surfaces {
+            let Some(surface) = surface else {
+                row.colours.push(self.effects.background);
+                continue;
+            };
+            let (colour, normal) = match values.next() {
+                Some(e) if !bump => (e.colour, surface.shading_normal),
+                _ => {
+                    let e = self.tcf.evaluate_with_gradient(surface.position, scratch);
+                    (
+                        e.colour,
+                        bump_normal(surface.shading_normal, e.value_gradient, self.effects.bump),
+                    )
+                }
+            };
+            row.colours.push(if self.effects.shading.is_none() {
+                colour
+            } else {
+                let factor =
+                    light_factor(self.effects, self.bvh, self.shadow_offset, surface, normal);
+                colour.map(|c| c * factor)
+            });
+        }
     }
 
     /// Renders one camera: `width × height` linear colours, row-major from the top left.
@@ -291,8 +334,14 @@ impl Renderer<'_> {
         let mut image = vec![[0.0; 3]; w * h];
         let samples = f64::from(n * n);
         image.par_chunks_mut(w).enumerate().for_each_init(
-            || (Scratch::default(), RowRays::default()),
-            |(scratch, row_rays), (y, row)| {
+            || {
+                (
+                    Scratch::default(),
+                    RowRays::default(),
+                    RowShading::default(),
+                )
+            },
+            |(scratch, row_rays, shading), (y, row)| {
                 // The row's sub-pixel rays, pixel by pixel: neighbours share a packet.
                 row_rays.cast(
                     self.bvh,
@@ -309,14 +358,13 @@ impl Renderer<'_> {
                         })
                     }),
                 );
-                let mut results = row_rays.results();
-                for pixel in row.iter_mut() {
+                self.shade_row(row_rays, shading, scratch);
+                for (pixel, colours) in row
+                    .iter_mut()
+                    .zip(shading.colours.chunks_exact((n * n) as usize))
+                {
                     let mut sum = [0.0; 3];
-                    for (ray, hit) in results.by_ref().take((n * n) as usize) {
-                        let colour = match ray {
-                            Some(ray) => self.shade(ray, hit, scratch),
-                            None => self.effects.background,
-                        };
+                    for colour in colours {
                         (0..3).for_each(|c| sum[c] += colour[c]);
                     }
                     *pixel = sum.map(|s| s / samples);

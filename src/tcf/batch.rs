@@ -1,47 +1,24 @@
-//! Evaluating the TCF at many points at once: the points are split into chunks spread
-//! over the rayon pool, each worker reusing one scratch, so nothing is allocated per
-//! point. Each point's result depends only on that point, never on the thread count.
+//! Evaluating the TCF at many points at once: [`LANES`] points at a time share one pass over
+//! the control points, vectorised across the points ([`Tcf::attributes_lanes`]). Batches are
+//! split into chunks spread over the rayon pool, each worker reusing one scratch, so
+//! nothing is allocated per point. Each point's result depends only on that point (and
+//! where it falls in its group of lanes, to rounding), never on the thread count.
 
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::{Attributes, Evaluation, GradientEvaluation, Scratch, Tcf};
+use super::{Attributes, Evaluation, GradientEvaluation, LANES, MAX_ATTRIBUTES, Scratch, Tcf};
 
 /// Points per parallel task: enough to amortise the task, few enough to balance two
 /// cores on a few thousand points.
 pub const CHUNK: usize = 512;
 
-/// Control points from which four points share one pass over the attribute table
-/// (`Tcf::attributes4`): below it the per-point bookkeeping costs more than the memory
-/// traffic saved (measured with `cargo bench --bench tcf_eval`).
-pub const FOUR_POINT_MIN: usize = 128;
+/// Up to [`LANES`] points as a full set of lanes, the last repeated in the spare ones.
+fn lanes_of(points: &[DVec3]) -> [DVec3; LANES] {
+    std::array::from_fn(|l| points[l.min(points.len() - 1)])
+}
 
 impl Tcf {
-    /// Calls `each(point, attributes)` for every point, in order, with the interpolated
-    /// attributes, taking four points at a time where the set is large enough for the
-    /// shared pass over the table to pay (see [`FOUR_POINT_MIN`]).
-    fn for_each_attributes(
-        &self,
-        points: &[DVec3],
-        scratch: &mut [Scratch; 4],
-        mut each: impl FnMut(usize, &Attributes),
-    ) {
-        let grouped = if self.len() >= FOUR_POINT_MIN {
-            points.len() / 4 * 4
-        } else {
-            0
-        };
-        for (g, p) in points[..grouped].chunks_exact(4).enumerate() {
-            let attributes = self.attributes4([p[0], p[1], p[2], p[3]], scratch);
-            for (j, a) in attributes.iter().enumerate() {
-                each(4 * g + j, a);
-            }
-        }
-        for (i, p) in points.iter().enumerate().skip(grouped) {
-            each(i, &self.attributes(*p, &mut scratch[0]));
-        }
-    }
-
     /// The interpolated attributes of every point of `points` into `out` (same length),
     /// in parallel.
     ///
@@ -51,9 +28,30 @@ impl Tcf {
         assert_eq!(points.len(), out.len(), "one output per point");
         out.par_chunks_mut(CHUNK)
             .zip(points.par_chunks(CHUNK))
-            .for_each_init(<[Scratch; 4]>::default, |scratch, (out, points)| {
-                self.for_each_attributes(points, scratch, |i, a| out[i] = *a);
+            .for_each_init(Scratch::default, |scratch, (out, points)| {
+                for (out, points) in out.chunks_mut(LANES).zip(points.chunks(LANES)) {
+                    self.attributes_lanes(&lanes_of(points), scratch, out);
+                }
             });
+    }
+
+    /// Evaluates every point of `points` into `out` (same length) on this thread, for
+    /// callers that spread their own work (the renderer, row by row).
+    ///
+    /// # Panics
+    /// If `out.len() != points.len()`.
+    pub fn evaluate_many(&self, points: &[DVec3], out: &mut [Evaluation], scratch: &mut Scratch) {
+        assert_eq!(points.len(), out.len(), "one output per point");
+        let mut attributes = [Attributes {
+            values: [0.0; MAX_ATTRIBUTES],
+        }; LANES];
+        for (out, points) in out.chunks_mut(LANES).zip(points.chunks(LANES)) {
+            let lanes = &mut attributes[..points.len()];
+            self.attributes_lanes(&lanes_of(points), scratch, lanes);
+            for ((o, a), p) in out.iter_mut().zip(lanes.iter()).zip(points) {
+                *o = self.finish(*p, a);
+            }
+        }
     }
 
     /// Evaluates every point of `points` into `out` (same length) in parallel.
@@ -64,10 +62,8 @@ impl Tcf {
         assert_eq!(points.len(), out.len(), "one output per point");
         out.par_chunks_mut(CHUNK)
             .zip(points.par_chunks(CHUNK))
-            .for_each_init(<[Scratch; 4]>::default, |scratch, (out, points)| {
-                self.for_each_attributes(points, scratch, |i, a| {
-                    out[i] = self.finish(points[i], a)
-                });
+            .for_each_init(Scratch::default, |scratch, (out, points)| {
+                self.evaluate_many(points, out, scratch)
             });
     }
 
@@ -84,5 +80,81 @@ impl Tcf {
                     *o = self.evaluate_with_gradient(*p, scratch);
                 }
             });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tcf::{ControlPoint, ControlSet};
+    use crate::texture::{PatternParams, TextureKind};
+
+    fn set(n: usize, order: f64, mixed: bool) -> Tcf {
+        let kinds = [TextureKind::Sine, TextureKind::Wood, TextureKind::Checker];
+        let control_points = (0..n)
+            .map(|i| {
+                let t = i as f64;
+                ControlPoint {
+                    position: [(t * 1.3).sin() * 3.0, (t * 0.7).cos() * 2.0, t * 0.2],
+                    texture: if mixed {
+                        kinds[i % 3]
+                    } else {
+                        TextureKind::Sine
+                    },
+                    colour1: [0.9, 0.1 * (t % 7.0), 0.3],
+                    colour2: [0.2, 0.5, 0.05 * t],
+                    turbulence: 0.1 * t,
+                    scale: [1.0 + 0.1 * t, 0.5, 2.0],
+                    rotation: [10.0 * t, -20.0 * t, 400.0 - t],
+                    offset: [0.0, 0.1 * t, 0.0],
+                    uncertainty: None,
+                }
+            })
+            .collect();
+        let set = ControlSet {
+            version: 1,
+            order,
+            radius: 1.5,
+            control_points,
+            fit: None,
+        };
+        Tcf::new(&set, PatternParams::default())
+    }
+
+    #[test]
+    fn lanes_give_the_attributes_of_one_point_at_a_time() {
+        for (n, order, mixed) in [
+            (1, 2.0, false),
+            (3, 2.5, true),
+            (8, 40.0, false),
+            (37, 0.5, true),
+            (37, 2.0, false),
+            (200, 3.0, false),
+        ] {
+            let tcf = set(n, order, mixed);
+            let mut points: Vec<DVec3> = (0..21)
+                .map(|i| {
+                    let t = i as f64;
+                    DVec3::new((t * 0.37).sin() * 4.0, t * 0.2 - 2.0, (t * 0.11).cos())
+                })
+                .collect();
+            // On a control point, far from all of them (the lanes' near regime is not exact
+            // there), and both in one group of lanes.
+            points[2] = DVec3::new(0.0, 2.0, 0.0);
+            points[5] = DVec3::new(4e7, -3e8, 1e9);
+            points[6] = DVec3::splat(1e12);
+            let mut out = vec![tcf.attributes(DVec3::ZERO, &mut Scratch::default()); points.len()];
+            tcf.attributes_batch(&points, &mut out);
+            let mut scratch = Scratch::default();
+            for (p, batch) in points.iter().zip(&out) {
+                let single = tcf.attributes(*p, &mut scratch);
+                for (a, b) in batch.values.iter().zip(&single.values) {
+                    assert!(
+                        (a - b).abs() <= 1e-12 * (1.0 + b.abs()),
+                        "n {n}, k {order}, at {p}: {a} against {b}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -15,6 +15,7 @@ pub mod weights;
 use glam::{DMat3, DVec3};
 
 pub use control_set::{ControlPoint, ControlSet};
+pub use simd::LANES;
 pub use texture_space::{LocalFrame, LocalFrameGradient};
 pub use weights::{WeightKernel, WeightScratch};
 
@@ -334,32 +335,43 @@ impl Tcf {
         Attributes { values }
     }
 
-    /// The attributes at four points at once: one pass over the table serves all four,
-    /// which halves the memory traffic per pair against four calls of
-    /// [`Self::attributes`] (and gives the same values to rounding).
-    pub fn attributes4(&self, points: [DVec3; 4], scratch: &mut [Scratch; 4]) -> [Attributes; 4] {
-        let sums: [f64; 4] =
-            std::array::from_fn(|j| self.kernel.basis(points[j], &mut scratch[j], false, true));
-        let c = [
-            scratch[0].weights(),
-            scratch[1].weights(),
-            scratch[2].weights(),
-            scratch[3].weights(),
-        ];
-        let mut values = [[0.0; MAX_ATTRIBUTES]; 4];
-        match &self.table {
+    /// The attributes at the first `out.len()` (at most [`LANES`]) of `points` into `out`,
+    /// vectorised across the points (spare lanes are computed and dropped): every lane in
+    /// the near regime of SPEC §3.1's weights (`f = 1/(1 + d^(2k))`, see [`weights`]), and
+    /// a lane whose basis sum shows it far from every control point (where that is not
+    /// exact) by [`Self::attributes`] instead.
+    pub fn attributes_lanes(
+        &self,
+        points: &[DVec3; LANES],
+        scratch: &mut Scratch,
+        out: &mut [Attributes],
+    ) {
+        let p = [0, 1, 2].map(|axis| points.map(|q| q[axis]));
+        let (xs, ys, zs) = self.kernel.coordinates();
+        let s = self.kernel.inv_radius2();
+        let power = match self.kernel.integer_order() {
+            Some(k) => simd::Power::Integer(k),
+            None => {
+                let q = &mut scratch.lane_powers;
+                q.resize(xs.len() * LANES, 0.0);
+                simd::lane_real_powers(&p, xs, ys, zs, s, self.kernel.order(), q);
+                simd::Power::Given(q)
+            }
+        };
+        let totals = match &self.table {
             AttributeTable::Narrow(rows) => {
-                for (v, a) in values.iter_mut().zip(simd::accumulate16x4(c, rows)) {
-                    v[..NARROW].copy_from_slice(&a);
-                }
+                simd::lanes16(&p, xs, ys, zs, s, power, rows, &self.base, out)
             }
             AttributeTable::Wide(rows) => {
-                for (v, a) in values.iter_mut().zip(simd::accumulate24x4(c, rows)) {
-                    v.copy_from_slice(&a[..MAX_ATTRIBUTES]);
-                }
+                simd::lanes24(&p, xs, ys, zs, s, power, rows, &self.base, out)
+            }
+        };
+        let near = self.len() as f64 * weights::FAST_PATH_MIN_F;
+        for ((attributes, total), point) in out.iter_mut().zip(totals).zip(points) {
+            if total.is_nan() || total < near {
+                *attributes = self.attributes(*point, scratch);
             }
         }
-        std::array::from_fn(|j| self.attributes_from_sums(values[j], sums[j]))
     }
 
     /// Weight of texture id `j` of [`Self::textures`] at the point (1 for a single id).

@@ -11,6 +11,8 @@
 
 use multiversion::multiversion;
 
+use super::{Attributes, MAX_ATTRIBUTES};
+
 /// `d2[i] = |p − c_i|² · inv_radius2` and `q[i] = d2[i]^k` for k ≤ 6 (the caller
 /// handles larger orders), then `q[i] ← 1 / (1 + q[i])`.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
@@ -99,10 +101,12 @@ const EXP_SERIES: [f64; 14] = [
     1.0,
 ];
 
-/// A polynomial by Horner's rule, coefficients from the highest power down.
+/// A polynomial by Horner's rule, coefficients from the highest power down, one fused
+/// multiply-add a step (on a processor without FMA, the baseline version pays for a
+/// software `fma` instead).
 #[inline(always)]
 fn horner(x: f64, coefficients: &[f64]) -> f64 {
-    coefficients.iter().fold(0.0, |acc, c| acc * x + c)
+    coefficients.iter().fold(0.0, |acc, c| acc.mul_add(x, *c))
 }
 
 /// Natural logarithm without branches, so loops calling it vectorise: ln 0 = −∞,
@@ -207,6 +211,162 @@ pub fn sum(values: &[f64]) -> f64 {
 pub fn scale(values: &mut [f64], factor: f64) {
     values.iter_mut().for_each(|v| *v *= factor);
 }
+
+/// Points evaluated side by side by the lane kernels (`lanes16`, `lanes24`): one vector
+/// lane each, 8 f64 to a 512-bit register.
+pub const LANES: usize = 8;
+
+/// How the lane kernels raise `q = (d²)^k`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Power<'a> {
+    /// An integer order, by binary exponentiation (the same multiplications in every lane).
+    Integer(u32),
+    /// Any order, raised beforehand by [`lane_real_powers`]: [`LANES`] values per control
+    /// point.
+    Given(&'a [f64]),
+}
+
+/// `(d²)^k` for every lane, k an integer, by binary exponentiation.
+#[inline(always)]
+fn integer_lane_power(d2: [f64; LANES], k: u32) -> [f64; LANES] {
+    let (mut result, mut base, mut k) = ([1.0; LANES], d2, k);
+    loop {
+        if k & 1 == 1 {
+            for l in 0..LANES {
+                result[l] *= base[l];
+            }
+        }
+        k >>= 1;
+        if k == 0 {
+            break result;
+        }
+        for b in &mut base {
+            *b *= *b;
+        }
+    }
+}
+
+/// `q[i · LANES + l] = (|p_l − c_i|² · inv_radius2)^k = e^(k ln d²)` (0 at d² = 0) for
+/// every control point i and lane l, into `q` of `LANES · xs.len()`: the distances first,
+/// then the powers in one loop over all of them (a loop of unfixed length vectorises;
+/// eight lanes written out stay scalar).
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
+pub fn lane_real_powers(
+    p: &[[f64; LANES]; 3],
+    xs: &[f64],
+    ys: &[f64],
+    zs: &[f64],
+    inv_radius2: f64,
+    k: f64,
+    q: &mut [f64],
+) {
+    for ((lanes, x), (y, z)) in q.chunks_exact_mut(LANES).zip(xs).zip(ys.iter().zip(zs)) {
+        for l in 0..LANES {
+            let (dx, dy, dz) = (p[0][l] - x, p[1][l] - y, p[2][l] - z);
+            lanes[l] = dz.mul_add(dz, dy.mul_add(dy, dx * dx)) * inv_radius2;
+        }
+    }
+    for v in q.iter_mut() {
+        *v = exp(k * ln(*v));
+    }
+}
+
+/// `acc[l] += f[l] · a` for every lane.
+#[inline(always)]
+fn lanes_fma(acc: &mut [f64; LANES], f: &[f64; LANES], a: f64) {
+    for l in 0..LANES {
+        acc[l] = f[l].mul_add(a, acc[l]);
+    }
+}
+
+/// Kernels over [`LANES`] points at once, vectorised across the points: every control point
+/// i (positions `xs, ys, zs`, attribute row `rows[i]` of width `$w`) is taken once for all
+/// lanes. The row's attributes are listed one statement each (`$k`): written as a loop
+/// over them, LLVM vectorises along the row instead and keeps the sums in memory,
+/// gathering and scattering them (measured: 5× slower).
+macro_rules! lanes {
+    ($name:ident, $sums:ident, $w:literal, $($k:literal)*) => {
+        /// The sums of the kernel of the same width with `(d²)^k` from `power(d², i)` at
+        /// control point i: per attribute and lane `Σ_i f_i · rows[i]`, and per lane
+        /// `Σ_i f_i`. Always inlined, so that each power is compiled into a loop of its own
+        /// (a test of the power inside the loop keeps the sums in memory).
+        #[inline(always)]
+        fn $sums(
+            p: &[[f64; LANES]; 3],
+            (xs, ys, zs): (&[f64], &[f64], &[f64]),
+            inv_radius2: f64,
+            rows: &[[f64; $w]],
+            power: impl Fn([f64; LANES], usize) -> [f64; LANES],
+        ) -> ([[f64; LANES]; $w], [f64; LANES]) {
+            let mut acc = [[0.0; LANES]; $w];
+            let mut total = [0.0; LANES];
+            let controls = rows.iter().zip(xs).zip(ys.iter().zip(zs));
+            for (i, ((row, x), (y, z))) in controls.enumerate() {
+                let mut d2 = [0.0; LANES];
+                for l in 0..LANES {
+                    let (dx, dy, dz) = (p[0][l] - x, p[1][l] - y, p[2][l] - z);
+                    d2[l] = dz.mul_add(dz, dy.mul_add(dy, dx * dx)) * inv_radius2;
+                }
+                let q = power(d2, i);
+                let mut f = [0.0; LANES];
+                for l in 0..LANES {
+                    f[l] = 1.0 / (1.0 + q[l]);
+                    total[l] += f[l];
+                }
+                $(lanes_fma(&mut acc[$k], &f, row[$k]);)*
+            }
+            (acc, total)
+        }
+
+        /// For the points `p[axis][lane]`: `f_i = 1 / (1 + (|p − c_i|² · inv_radius2)^k)`
+        /// and per lane the attributes `base + Σ_i f_i · rows[i] / Σ_i f_i` into `out[lane]`
+        /// (as many lanes as `out` holds, at most [`LANES`]; attributes past the row's
+        /// width are `base`'s); returns `Σ_i f_i` per lane. A `q` that overflows gives
+        /// `f = 0`; the caller checks the sums for lanes where that is not exact.
+        #[multiversion(targets(
+            "x86_64+avx512f+avx512vl+avx512dq+avx2+fma",
+            "x86_64+avx2+fma"
+        ))]
+        #[allow(clippy::too_many_arguments)]
+        pub fn $name(
+            p: &[[f64; LANES]; 3],
+            xs: &[f64],
+            ys: &[f64],
+            zs: &[f64],
+            inv_radius2: f64,
+            power: Power,
+            rows: &[[f64; $w]],
+            base: &[f64; MAX_ATTRIBUTES],
+            out: &mut [Attributes],
+        ) -> [f64; LANES] {
+            let c = (xs, ys, zs);
+            let (acc, total) = match power {
+                Power::Integer(2) => $sums(p, c, inv_radius2, rows, |d2, _| d2.map(|d| d * d)),
+                Power::Integer(k) => {
+                    $sums(p, c, inv_radius2, rows, |d2, _| integer_lane_power(d2, k))
+                }
+                Power::Given(q) => $sums(p, c, inv_radius2, rows, |_, i| {
+                    let mut lanes = [0.0; LANES];
+                    lanes.copy_from_slice(&q[i * LANES..(i + 1) * LANES]);
+                    lanes
+                }),
+            };
+            let inverse = total.map(|t| 1.0 / t);
+            let width = MAX_ATTRIBUTES.min($w);
+            for (l, attributes) in out.iter_mut().enumerate().take(LANES) {
+                let values = &mut attributes.values;
+                for k in 0..width {
+                    values[k] = acc[k][l].mul_add(inverse[l], base[k]);
+                }
+                values[width..].copy_from_slice(&base[width..]);
+            }
+            total
+        }
+    };
+}
+
+lanes!(lanes16, lanes16_sums, 16, 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
+lanes!(lanes24, lanes24_sums, 24, 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23);
 
 /// Kernels `Σ_i c_i · row_i` over point-major attribute rows of width `$w`.
 macro_rules! accumulate {

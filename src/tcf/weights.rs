@@ -45,6 +45,8 @@ pub struct WeightScratch {
     pub(crate) f: Vec<f64>,
     /// Work array for the integer power.
     pub(crate) power_base: Vec<f64>,
+    /// `(d²)^k` of [`simd::LANES`] points at every control point, for the lane kernels.
+    pub(crate) lane_powers: Vec<f64>,
     /// Components of `w_i (∇ln f_i − Σ_j w_j ∇ln f_j)`, i.e. `∇w_i`, per axis.
     pub(crate) grad: [Vec<f64>; 3],
 }
@@ -129,6 +131,21 @@ impl WeightKernel {
     /// The order k.
     pub fn order(&self) -> f64 {
         self.order
+    }
+
+    /// The positions as a structure of arrays (x, y, z), mesh units.
+    pub(crate) fn coordinates(&self) -> (&[f64], &[f64], &[f64]) {
+        (&self.xs, &self.ys, &self.zs)
+    }
+
+    /// `1 / ρ²`.
+    pub(crate) fn inv_radius2(&self) -> f64 {
+        self.inv_radius2
+    }
+
+    /// The integer order of the fast path, if this is one.
+    pub(crate) fn integer_order(&self) -> Option<u32> {
+        self.integer_order
     }
 
     /// Whether this order uses the integer fast path (when it is stable at a point).
