@@ -145,11 +145,12 @@ impl Weighting {
         DMat3::from_diagonal(DVec3::splat(a)) + outer * q
     }
 
-    /// `ln f` and `∇ln f` of point `i` at `p`.
+    /// `ln f` and `∇ln f` of point `i` at `p` (`d²` held at `f64::MAX` where it overflows,
+    /// beyond 1e154 units, so every point that far is equally far).
     fn log_basis(&self, i: usize, p: DVec3) -> (f64, DVec3) {
         let delta = p - self.positions[i];
         let rho2 = self.radius * self.radius;
-        let d2 = delta.length_squared() / rho2;
+        let d2 = (delta.length_squared() / rho2).min(f64::MAX);
         if d2 == 0.0 {
             return (0.0, DVec3::ZERO);
         }

@@ -143,11 +143,13 @@ mod tests {
             points[2] = DVec3::new(0.0, 2.0, 0.0);
             points[5] = DVec3::new(4e7, -3e8, 1e9);
             points[6] = DVec3::splat(1e12);
+            points[7] = DVec3::new(1e155, 0.0, -1e300);
             let mut out = vec![tcf.attributes(DVec3::ZERO, &mut Scratch::default()); points.len()];
             tcf.attributes_batch(&points, &mut out);
             let mut scratch = Scratch::default();
             for (p, batch) in points.iter().zip(&out) {
                 let single = tcf.attributes(*p, &mut scratch);
+                assert!(batch.values.iter().all(|v| v.is_finite()), "{p}");
                 for (a, b) in batch.values.iter().zip(&single.values) {
                     assert!(
                         (a - b).abs() <= 1e-12 * (1.0 + b.abs()),

@@ -13,7 +13,14 @@ use multiversion::multiversion;
 
 use super::{Attributes, MAX_ATTRIBUTES};
 
-/// `d2[i] = |p − c_i|² · inv_radius2` and `q[i] = d2[i]^k` for k ≤ 6 (the caller
+/// `d²` held at `f64::MAX` where it overflows (points beyond 1e154 units): every control
+/// point that far is then equally far, and `ln d²` stays finite for the far path.
+#[inline(always)]
+fn finite(d2: f64) -> f64 {
+    if d2 > f64::MAX { f64::MAX } else { d2 }
+}
+
+/// `d2[i] = |p − c_i|² · inv_radius2` (held finite) and `q[i] = d2[i]^k` for k ≤ 6 (the caller
 /// handles larger orders), then `q[i] ← 1 / (1 + q[i])`.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 #[allow(clippy::too_many_arguments)]
@@ -31,7 +38,7 @@ pub fn basis_small_order(
         ($k:literal) => {
             for ((((d, f), x), y), z) in d2.iter_mut().zip(f.iter_mut()).zip(xs).zip(ys).zip(zs) {
                 let (dx, dy, dz) = (p[0] - x, p[1] - y, p[2] - z);
-                *d = dz.mul_add(dz, dy.mul_add(dy, dx * dx)) * inv_radius2;
+                *d = finite(dz.mul_add(dz, dy.mul_add(dy, dx * dx)) * inv_radius2);
                 *f = 1.0 / (1.0 + d.powi($k));
             }
         };
@@ -46,7 +53,7 @@ pub fn basis_small_order(
     }
 }
 
-/// `d2[i] = |p − c_i|² · inv_radius2`.
+/// `d2[i] = |p − c_i|² · inv_radius2`, held finite.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub fn squared_distances(
     xs: &[f64],
@@ -58,7 +65,7 @@ pub fn squared_distances(
 ) {
     for (((d, x), y), z) in d2.iter_mut().zip(xs).zip(ys).zip(zs) {
         let (dx, dy, dz) = (p[0] - x, p[1] - y, p[2] - z);
-        *d = dz.mul_add(dz, dy.mul_add(dy, dx * dx)) * inv_radius2;
+        *d = finite(dz.mul_add(dz, dy.mul_add(dy, dx * dx)) * inv_radius2);
     }
 }
 

@@ -394,10 +394,13 @@ mod tests {
         let positions = [DVec3::ZERO, DVec3::new(1.0, 0.0, 0.0)];
         for k in [0.1, 1.0, 2.0, 50.0, 100.0] {
             let kernel = WeightKernel::new(&positions, k, 1.0);
+            // Beyond SPEC's range too: |p − c|² overflows to ∞ past 1.3e154.
             for p in [
                 DVec3::new(1e12, 0.0, 0.0),
                 DVec3::new(-1e12, 3.0, 0.0),
                 DVec3::new(0.0, 0.0, 1e12),
+                DVec3::new(1e155, 0.0, 0.0),
+                DVec3::new(-1e300, 1e300, 0.0),
             ] {
                 let mut s = WeightScratch::default();
                 kernel.evaluate_with_gradient(p, &mut s);
