@@ -1,0 +1,123 @@
+#!/usr/bin/env python3
+"""Many control points: a round trip with N sine control points on a unit sphere.
+
+The truth's rotations vary smoothly over the sphere (rz = 60 x + 40 y degrees,
+ry = 30 z); 12 cameras of 1280 x 960 look at it from all round. `tcf simulate` makes the
+dataset; the start is the truth with every rotation angle moved by a uniform error of up
+to +-10 degrees (seeded), as a user refining a rough set would have it. Each variant then
+runs `tcf fit` (rotations only, the K nearest control points, no global start) and is
+compared with the truth by the median vein-axis error. Usage:
+
+    scripts/many_points.py [--points 1000] [--nearest 16] [--variants none,1] [--work target/many]
+
+where each variant is a smoothness_weight ("none" for 0). Takes 8-20 minutes per variant
+at 1000 points on two cores. Standard library only, besides the release build of tcf.
+"""
+import argparse
+import json
+import math
+import random
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+TCF = ROOT / "target" / "release" / "tcf"
+sys.path.insert(0, str(ROOT / "scripts"))
+import make_scenes  # noqa: E402  (the scene writers)
+
+
+def fibonacci(n):
+    golden = math.pi * (3 - math.sqrt(5))
+    for i in range(n):
+        z = 1 - 2 * (i + 0.5) / n
+        r = math.sqrt(1 - z * z)
+        yield [r * math.cos(golden * i), r * math.sin(golden * i), z]
+
+
+def axis(rotation):
+    """The vein-normal axis R e_x of a rotation in degrees."""
+    _, ry, rz = (math.radians(a) for a in rotation)
+    return [math.cos(rz) * math.cos(ry), math.sin(rz) * math.cos(ry), -math.sin(ry)]
+
+
+def axis_errors(truth, fitted):
+    errors = []
+    for t, f in zip(truth["control_points"], fitted["control_points"]):
+        cos = abs(sum(a * b for a, b in zip(axis(t["rotation"]), axis(f["rotation"]))))
+        errors.append(math.degrees(math.acos(min(1.0, cos))))
+    return errors
+
+
+def median(values):
+    s = sorted(values)
+    return s[len(s) // 2]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=1000)
+    parser.add_argument("--nearest", type=int, default=16)
+    parser.add_argument("--variants", default="none,1")
+    parser.add_argument("--work", default=str(ROOT / "target" / "many"))
+    args = parser.parse_args()
+    work = Path(args.work)
+    if work.exists():
+        shutil.rmtree(work)
+    scene = work / "scene"
+    scene.mkdir(parents=True)
+    subprocess.run(["cargo", "build", "--release", "--manifest-path", str(ROOT / "Cargo.toml")], check=True,
+                   capture_output=True)
+
+    def sphere(u, v):
+        a, b = 2 * math.pi * u, math.pi * (v - 0.5)
+        return [math.cos(b) * math.cos(a), math.cos(b) * math.sin(a), math.sin(b)]
+
+    make_scenes.write_obj(str(scene), *make_scenes.grid(256, 128, sphere, closed_u=True))
+    views = [(f"view_{i:02}.png", [3.5 * c for c in d], (0, 0, 0), (0, 0, 1) if abs(d[2]) < 0.9 else (1, 0, 0))
+             for i, d in enumerate(fibonacci(12))]
+    make_scenes.write_cameras(str(scene), views, width=1280, height=960, focal=1100.0)
+    spacing = math.sqrt(4 * math.pi / args.points)
+    points = [{"position": p, "texture": "sine", "rotation": [0, 30 * p[2], 60 * p[0] + 40 * p[1]],
+               "scale": [0.15, 0.15, 0.15], "colour1": "#f2efe9", "colour2": "#3d4a5c"}
+              for p in fibonacci(args.points)]
+    (scene / "controls.json").write_text(json.dumps(
+        {"version": 1, "order": 2, "radius": 2 * spacing, "control_points": points}, indent=1))
+    (scene / "project.json").write_text(json.dumps({
+        "version": 1, "fit": ["rotation"],
+        "photos": {"noise_sigma": 0.01},
+        "annotations": {"jitter_px": 0.5, "max_strokes": 60}}, indent=1))
+    data = work / "data"
+    subprocess.run([str(TCF), "simulate", str(scene), "-o", str(data)], check=True, capture_output=True)
+    truth = json.loads((data / "truth.json").read_text())
+    rng = random.Random(1)
+    start = json.loads(json.dumps(truth))
+    for p in start["control_points"]:
+        p["rotation"] = [a + rng.uniform(-10, 10) for a in p["rotation"]]
+        p.pop("uncertainty", None)
+    (data / "controls.json").write_text(json.dumps(start, indent=1))
+    print(f"{args.points} points, radius {2 * spacing:.3f}, start median axis error "
+          f"{median(axis_errors(truth, start)):.2f} deg")
+    for variant in args.variants.split(","):
+        project = json.loads((data / "project.json").read_text())
+        project["solver"] = {"nearest": args.nearest, "global_start": False,
+                             "smoothness_weight": 0.0 if variant == "none" else float(variant)}
+        (data / "project.json").write_text(json.dumps(project, indent=1))
+        out = work / f"fit-{variant}"
+        clock = time.monotonic()
+        subprocess.run([str(TCF), "fit", str(data), "-o", str(out), "--quiet"], check=True)
+        seconds = time.monotonic() - clock
+        fitted = json.loads((out / "controls.json").read_text())
+        summary = json.loads((out / "summary.json").read_text())
+        stages = ", ".join(f"{s['name']} {s['iterations']} it {s['start_cost']:.3g} -> {s['end_cost']:.3g}"
+                           f" ({s.get('termination')})" for s in summary["stages"] if s["iterations"])
+        obs = summary["observations"]
+        print(f"smoothness {variant}: {seconds:.0f} s, median axis error {median(axis_errors(truth, fitted)):.2f} deg,"
+              f" {obs['strokes']} strokes, {obs['direction_samples']} direction and {obs['level_samples']} level"
+              f" samples, weight left out {obs['neglected_weight']['measured_mean']:.3f}; {stages}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
