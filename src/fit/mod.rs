@@ -731,13 +731,7 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         return None;
     };
     let crest = crest_level(kind, &project.pattern)?;
-    let positions: Vec<glam::DVec3> = set
-        .control_points
-        .iter()
-        .map(|p| glam::DVec3::from_array(p.position))
-        .collect();
-    let weighting =
-        weights::Weighting::new(&positions, set.order, set.radius, solver.nearest as usize);
+    let weighting = weights::Weighting::of_set(set, solver.nearest as usize);
     let observations = Observations::new(
         dataset,
         &weighting,
@@ -911,24 +905,10 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         )
         .into());
     };
-    let positions: Vec<glam::DVec3> = set
-        .control_points
-        .iter()
-        .map(|p| glam::DVec3::from_array(p.position))
-        .collect();
-    let weighting =
-        weights::Weighting::new(&positions, set.order, set.radius, solver.nearest as usize);
-    let observations = Observations::new(dataset, &weighting, &sampling);
     // The weights of a set's control points as they are now (they move if positions are
     // fitted).
-    let weighting_at = |set: &ControlSet| {
-        let positions: Vec<glam::DVec3> = set
-            .control_points
-            .iter()
-            .map(|p| glam::DVec3::from_array(p.position))
-            .collect();
-        weights::Weighting::new(&positions, set.order, set.radius, solver.nearest as usize)
-    };
+    let weighting_at = |set: &ControlSet| weights::Weighting::of_set(set, solver.nearest as usize);
+    let observations = Observations::new(dataset, &weighting_at(&set), &sampling);
     let fields = &project.fit;
     let has = |f: FitField| fields.contains(&f);
     let mut log = StageLog::default();

@@ -365,12 +365,7 @@ impl GeometricProblem<'_> {
                 pixels: self.photometric.as_ref().map(|p| Cow::Borrowed(&p.weights)),
             };
         }
-        let positions: Vec<DVec3> = set
-            .control_points
-            .iter()
-            .map(|p| DVec3::from_array(p.position))
-            .collect();
-        let weighting = Weighting::new(&positions, set.order, set.radius, self.nearest);
+        let weighting = Weighting::of_set(set, self.nearest);
         let table = |samples: Vec<DVec3>| {
             Cow::Owned(if with_jacobian {
                 weighting.moving_table(&samples)

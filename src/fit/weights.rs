@@ -111,6 +111,17 @@ impl Weighting {
         }
     }
 
+    /// The weights of the control points of `set` at their positions now, with its order
+    /// and radius; `nearest` as in [`Self::new`].
+    pub fn of_set(set: &crate::tcf::ControlSet, nearest: usize) -> Self {
+        let positions: Vec<DVec3> = set
+            .control_points
+            .iter()
+            .map(|p| DVec3::from_array(p.position))
+            .collect();
+        Self::new(&positions, set.order, set.radius, nearest)
+    }
+
     /// Control points in all.
     pub fn len(&self) -> usize {
         self.positions.len()
