@@ -134,6 +134,7 @@ fn linearisation(c: &mut Criterion) {
                 level_scale_px: 1.5,
                 prior_weight: 0.0,
                 smoothness_weight: 0.0,
+                exact_phase_gradient: true,
             },
             start: start.clone(),
             neighbours: Vec::new(),

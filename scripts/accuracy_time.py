@@ -5,16 +5,23 @@ On round-trip datasets (`tcf simulate` of data/scenes/sphere-sine and drum-marbl
 at a time is moved away from the defaults and `tcf fit` is timed (wall clock of the whole
 command, as a user pays it); `tcf verify` then measures the fit against truth.json. Knobs:
 
-  data (re-simulated):  strokes per photograph (annotations.max_strokes) and photograph
-                        resolution (cameras.txt scaled, strokes drawn at the new size)
+  data (re-simulated):  strokes per photograph (annotations.max_strokes), photograph
+                        resolution (cameras.txt scaled, strokes drawn at the new size) and
+                        antialiasing samples per pixel of the photographs (photos.antialiasing:
+                        the fit's pixel model samples one point per pixel, real photographs
+                        integrate over it)
   solver (project.json): sample_spacing_px, colour_stride_px, photometric_weight (the pixel
                         stage on or off), levels (free or crest), nearest (K nearest control
-                        points, 0 = exact weights), tolerance
+                        points, 0 = exact weights), tolerance, phase_gradient (exact, or the
+                        weights' gradient ignored)
 
-plus two presets (quick preview, final; the normal fit is the defaults). Writes OUT/accuracy_time.csv (one row per
-fit) and OUT/accuracy_time.svg (vein-axis error against time, Pareto front marked, one panel
-per scene). Usage: scripts/accuracy_time.py [--out docs/study] [--scenes sphere-sine,...]
-[--plot-only]. Takes about 5 minutes on two cores.
+plus two presets (quick preview, final; the normal fit is the defaults). Every run is
+repeated for each simulation seed (photograph noise and strokes drawn anew). Writes
+OUT/accuracy_time.csv (one row per fit and seed) and OUT/accuracy_time.svg (vein-axis error
+against time, the mean over the seeds with their range as a bar, Pareto front of the means
+marked, one panel per scene). Usage: scripts/accuracy_time.py [--out docs/study]
+[--scenes sphere-sine,...] [--seeds 1,2,3] [--plot-only]. Takes about 5 minutes per seed on
+two cores.
 """
 import argparse
 import csv
@@ -39,10 +46,12 @@ SOLVER_KNOBS = [
     ("photometric_weight", [0.0]),
     ("levels", ["free"]),
     ("tolerance", [1e-2, 1e-4, 1e-10]),
+    ("phase_gradient", ["attributes_held"]),
 ]
 # Data knobs, re-simulated.
 STROKE_COUNTS = [5, 10, 60]
 RESOLUTIONS = [0.5, 2.0]
+ANTIALIASING = [4, 16]
 # Presets a user might pick, measured like the rest (the normal fit is the defaults).
 PRESETS = {
     "preset quick": {"sample_spacing_px": 16.0, "colour_stride_px": 16, "photometric_weight": 0.0,
@@ -60,8 +69,9 @@ def run(*args):
     return result
 
 
-def scene_variant(scene, name, strokes=None, resolution=None):
-    """A copy of the scene folder with fewer or more strokes, or scaled cameras."""
+def scene_variant(scene, name, strokes=None, resolution=None, antialiasing=None):
+    """A copy of the scene folder with fewer or more strokes, scaled cameras, or
+    antialiased photographs."""
     folder = WORK / "scenes" / name
     if folder.exists():
         shutil.rmtree(folder)
@@ -70,6 +80,11 @@ def scene_variant(scene, name, strokes=None, resolution=None):
         path = folder / "project.json"
         project = json.loads(path.read_text()) if path.exists() else {"version": 1}
         project.setdefault("annotations", {})["max_strokes"] = strokes
+        path.write_text(json.dumps(project, indent=2))
+    if antialiasing is not None:
+        path = folder / "project.json"
+        project = json.loads(path.read_text()) if path.exists() else {"version": 1}
+        project.setdefault("photos", {})["antialiasing"] = antialiasing
         path.write_text(json.dumps(project, indent=2))
     if resolution is not None:
         lines = []
@@ -88,9 +103,9 @@ def scene_variant(scene, name, strokes=None, resolution=None):
     return folder
 
 
-def simulate(scene, name):
-    data = WORK / "data" / name
-    run(TCF, "simulate", scene, "-o", data, "--seed", "1")
+def simulate(scene, name, seed):
+    data = WORK / "data" / f"{name}-seed{seed}"
+    run(TCF, "simulate", scene, "-o", data, "--seed", str(seed))
     return data
 
 
@@ -127,6 +142,21 @@ def fit_and_measure(data, name):
     }
 
 
+def means(rows):
+    """One row per scene and setting: mean time and axis error over the seeds, and the
+    axis error's range."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["scene"], r["knob"], r["value"]), []).append(r)
+    out = []
+    for (scene, knob, value), runs in groups.items():
+        axes = [r["axis_deg"] for r in runs]
+        out.append({"scene": scene, "knob": knob, "value": value, "runs": len(runs),
+                    "seconds": sum(r["seconds"] for r in runs) / len(runs),
+                    "axis_deg": sum(axes) / len(axes), "axis_min": min(axes), "axis_max": max(axes)})
+    return out
+
+
 def pareto(rows):
     """Rows no other row beats in both time and axis error."""
     front, best = [], math.inf
@@ -143,7 +173,8 @@ def label(row):
 
 
 def svg_plot(rows, scenes, path):
-    """Axis error against time, log-log, one panel per scene, Pareto front joined."""
+    """Axis error against time, log-log, one panel per scene, Pareto front joined; `rows`
+    from `means`."""
     panel_w, panel_h, margin = 420, 320, 60
     width = margin + len(scenes) * (panel_w + margin)
     height = panel_h + 2 * margin
@@ -154,7 +185,7 @@ def svg_plot(rows, scenes, path):
         own = [r for r in rows if r["scene"] == scene]
         x0, y0 = margin + k * (panel_w + margin), margin
         ts = [r["seconds"] for r in own]
-        es = [max(r["axis_deg"], 1e-4) for r in own]
+        es = [max(e, 1e-4) for r in own for e in (r["axis_min"], r["axis_max"])]
         lt = (math.floor(math.log10(min(ts)) * 2) / 2, math.ceil(math.log10(max(ts)) * 2) / 2)
         le = (math.floor(math.log10(min(es))), math.ceil(math.log10(max(es))))
         if le[1] == le[0]:
@@ -192,8 +223,14 @@ def svg_plot(rows, scenes, path):
             x, y = px(r["seconds"], r["axis_deg"])
             on_front = r in front
             colour = "#d62728" if on_front else "#1f77b4"
+            if r["runs"] > 1:
+                _, low = px(r["seconds"], r["axis_min"])
+                _, high = px(r["seconds"], r["axis_max"])
+                out.append(f'<line x1="{x:.1f}" y1="{low:.1f}" x2="{x:.1f}" y2="{high:.1f}" '
+                           f'stroke="{colour}" stroke-opacity="0.5"/>')
             out.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{4 if on_front else 3}" fill="{colour}">'
-                       f'<title>{label(r)}: {r["seconds"]:.2f} s, {r["axis_deg"]:.3g}°</title></circle>')
+                       f'<title>{label(r)}: {r["seconds"]:.2f} s, {r["axis_deg"]:.3g}° '
+                       f'({r["axis_min"]:.3g}° to {r["axis_max"]:.3g}° over {r["runs"]} seeds)</title></circle>')
         # Labels of the front, alternately above and below it so neighbours do not collide.
         for i, r in enumerate(front):
             x, y = px(r["seconds"], r["axis_deg"])
@@ -207,6 +244,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "docs" / "study"), help="folder for the CSV and SVG")
     parser.add_argument("--scenes", default="sphere-sine,drum-marble", help="scenes of data/scenes/")
+    parser.add_argument("--seeds", default="1,2,3", help="simulation seeds, each a repetition of every run")
     parser.add_argument("--plot-only", action="store_true",
                         help="redraw the SVG from OUT/accuracy_time.csv without fitting")
     args = parser.parse_args()
@@ -216,46 +254,48 @@ def main():
         with open(out / "accuracy_time.csv") as f:
             rows = [{**r, "seconds": float(r["seconds"]), "axis_deg": float(r["axis_deg"])}
                     for r in csv.DictReader(f)]
-        svg_plot(rows, scenes, out / "accuracy_time.svg")
+        svg_plot(means(rows), scenes, out / "accuracy_time.svg")
         return
     run("cargo", "build", "--release", "--quiet", "--manifest-path", ROOT / "Cargo.toml")
     out.mkdir(parents=True, exist_ok=True)
     rows = []
 
-    def record(scene, knob, value, data, solver=None):
-        name = f"{scene}/{knob}={value}".replace(" ", "_")
-        row = {"scene": scene, "knob": knob, "value": value,
+    def record(scene, seed, knob, value, data, solver=None):
+        name = f"{scene}-seed{seed}/{knob}={value}".replace(" ", "_")
+        row = {"scene": scene, "seed": seed, "knob": knob, "value": value,
                **fit_and_measure(with_solver(data, name, solver or {}), name)}
         rows.append(row)
-        print(f"{scene:12} {knob:20} {str(value):8} {row['seconds']:7.2f} s  axis {row['axis_deg']:8.4f}°  "
-              f"scale {row['scale_error_pct']:7.3f} %  ΔE {row['colour_delta_e']:6.2f}", flush=True)
+        print(f"{scene:12} {seed:3} {knob:20} {str(value):15} {row['seconds']:7.2f} s  "
+              f"axis {row['axis_deg']:8.4f}°  scale {row['scale_error_pct']:7.3f} %  "
+              f"ΔE {row['colour_delta_e']:6.2f}", flush=True)
 
-    for scene in scenes:
-        source = ROOT / "data" / "scenes" / scene
-        base = simulate(source, scene)
-        record(scene, "default", "-", base)
-        for knob, values in SOLVER_KNOBS:
-            for value in values:
-                record(scene, knob, value, base, {knob: value})
-        controls = json.loads((source / "controls.json").read_text())["control_points"]
-        for k in sorted({1, len(controls) - 1} - {0}):
-            record(scene, "nearest", k, base, {"nearest": k})
-        for count in STROKE_COUNTS:
-            name = f"{scene}-strokes{count}"
-            record(scene, "max_strokes", count, simulate(scene_variant(source, name, strokes=count), name))
-        for scale in RESOLUTIONS:
-            name = f"{scene}-resolution{scale}"
-            record(scene, "resolution", scale, simulate(scene_variant(source, name, resolution=scale), name))
-        for preset, solver in PRESETS.items():
-            record(scene, preset, "-", base, solver)
-    fields = ["scene", "knob", "value", "seconds", "axis_deg", "scale_error_pct", "colour_delta_e",
+    for seed in (int(s) for s in args.seeds.split(",")):
+        for scene in scenes:
+            source = ROOT / "data" / "scenes" / scene
+            base = simulate(source, scene, seed)
+            record(scene, seed, "default", "-", base)
+            for knob, values in SOLVER_KNOBS:
+                for value in values:
+                    record(scene, seed, knob, value, base, {knob: value})
+            controls = json.loads((source / "controls.json").read_text())["control_points"]
+            for k in sorted({1, len(controls) - 1} - {0}):
+                record(scene, seed, "nearest", k, base, {"nearest": k})
+            variants = ([("max_strokes", count, {"strokes": count}) for count in STROKE_COUNTS]
+                        + [("resolution", scale, {"resolution": scale}) for scale in RESOLUTIONS]
+                        + [("antialiasing", n, {"antialiasing": n}) for n in ANTIALIASING])
+            for knob, value, change in variants:
+                name = f"{scene}-{knob}{value}"
+                record(scene, seed, knob, value, simulate(scene_variant(source, name, **change), name, seed))
+            for preset, solver in PRESETS.items():
+                record(scene, seed, preset, "-", base, solver)
+    fields = ["scene", "seed", "knob", "value", "seconds", "axis_deg", "scale_error_pct", "colour_delta_e",
               "iterations", "converged"]
     with open(out / "accuracy_time.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         for row in rows:
             writer.writerow({k: (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]) for k in fields})
-    svg_plot(rows, scenes, out / "accuracy_time.svg")
+    svg_plot(means(rows), scenes, out / "accuracy_time.svg")
     print(f"wrote {out / 'accuracy_time.csv'} and {out / 'accuracy_time.svg'}")
 
 

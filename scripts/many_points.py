@@ -61,6 +61,7 @@ def main():
     parser.add_argument("--points", type=int, default=1000)
     parser.add_argument("--nearest", type=int, default=16)
     parser.add_argument("--variants", default="none,1")
+    parser.add_argument("--strokes", type=int, default=200, help="most strokes per photograph")
     parser.add_argument("--work", default=str(ROOT / "target" / "many"))
     args = parser.parse_args()
     work = Path(args.work)
@@ -84,11 +85,11 @@ def main():
                "scale": [0.15, 0.15, 0.15], "colour1": "#f2efe9", "colour2": "#3d4a5c"}
               for p in fibonacci(args.points)]
     (scene / "controls.json").write_text(json.dumps(
-        {"version": 1, "order": 2, "radius": 2 * spacing, "control_points": points}, indent=1))
+        {"version": 1, "order": 2, "radius": 0.5 * spacing, "control_points": points}, indent=1))
     (scene / "project.json").write_text(json.dumps({
         "version": 1, "fit": ["rotation"],
         "photos": {"noise_sigma": 0.01},
-        "annotations": {"jitter_px": 0.5, "max_strokes": 60}}, indent=1))
+        "annotations": {"jitter_px": 0.5, "max_strokes": args.strokes}}, indent=1))
     data = work / "data"
     subprocess.run([str(TCF), "simulate", str(scene), "-o", str(data)], check=True, capture_output=True)
     truth = json.loads((data / "truth.json").read_text())
@@ -98,7 +99,7 @@ def main():
         p["rotation"] = [a + rng.uniform(-10, 10) for a in p["rotation"]]
         p.pop("uncertainty", None)
     (data / "controls.json").write_text(json.dumps(start, indent=1))
-    print(f"{args.points} points, radius {2 * spacing:.3f}, start median axis error "
+    print(f"{args.points} points, radius {0.5 * spacing:.3f}, start median axis error "
           f"{median(axis_errors(truth, start)):.2f} deg")
     for variant in args.variants.split(","):
         project = json.loads((data / "project.json").read_text())

@@ -252,6 +252,19 @@ pub enum Levels {
     Crest,
 }
 
+/// How the fit differentiates the phase along the surface for the vein directions and the
+/// level residuals' pixel scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PhaseGradient {
+    /// `∇φ` in full: the texture's own gradient and the attributes' change along the
+    /// surface through the weights' gradient (SPEC §4's `n × ∇φ`).
+    Exact,
+    /// The attributes held at their values at the point (the weights' gradient ignored):
+    /// the vein direction a texture with constant attributes would have there.
+    AttributesHeld,
+}
+
 /// Estimator settings (`project.json` → `solver`), tcf's own.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -294,6 +307,8 @@ pub struct Solver {
     /// Keep only this many nearest control points' weights at each sample (0: all of
     /// them, exactly); the weight left out is bounded and reported in the summary.
     pub nearest: u32,
+    /// How `∇φ` is computed.
+    pub phase_gradient: PhaseGradient,
 }
 
 impl Default for Solver {
@@ -314,6 +329,7 @@ impl Default for Solver {
             control_points: 8,
             global_start: true,
             nearest: 0,
+            phase_gradient: PhaseGradient::Exact,
         }
     }
 }

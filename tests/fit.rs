@@ -56,6 +56,7 @@ fn sine_problem<'a>(
             level_scale_px: 1.5,
             prior_weight: 0.0,
             smoothness_weight: 0.0,
+            exact_phase_gradient: true,
         },
         start,
         neighbours: Vec::new(),
@@ -76,13 +77,16 @@ fn the_jacobian_matches_central_differences() {
     // Every field, with the positions fixed and moving (the weight tables rebuilt).
     let fields = [FitField::Rotation, FitField::Scale, FitField::Offset];
     let moving = [fields.as_slice(), &[FitField::Position]].concat();
-    for (levels, fields) in [
-        (None, fields.as_slice()),
-        (Some(Levels::Crest), &fields),
-        (Some(Levels::Free), &fields),
-        (None, &moving),
-        (Some(Levels::Crest), &moving),
-        (Some(Levels::Free), &moving),
+    // And ∇φ with the attributes held at the point (the weights' gradient ignored).
+    for (levels, fields, exact) in [
+        (None, fields.as_slice(), true),
+        (Some(Levels::Crest), &fields, true),
+        (Some(Levels::Free), &fields, true),
+        (None, &moving, true),
+        (Some(Levels::Crest), &moving, true),
+        (Some(Levels::Free), &moving, true),
+        (None, &fields, false),
+        (Some(Levels::Crest), &moving, false),
     ] {
         let layout = Layout::new(fields, 3);
         let mut base = truth.clone();
@@ -92,8 +96,16 @@ fn the_jacobian_matches_central_differences() {
             p.position[j % 3] += 0.1;
         }
         let start = layout.pack(&base);
-        let problem = sine_problem(&obs, layout, base, levels.is_none(), levels);
+        let mut problem = sine_problem(&obs, layout, base, levels.is_none(), levels);
+        problem.settings.exact_phase_gradient = exact;
         let (r, j) = problem.jacobian(&start);
+        if !exact {
+            // Held attributes change the residuals: the setting is in force.
+            problem.settings.exact_phase_gradient = true;
+            let (exact_r, _) = problem.jacobian(&start);
+            assert!((&exact_r - &r).amax() > 1e-3, "{}", (&exact_r - &r).amax());
+            problem.settings.exact_phase_gradient = false;
+        }
         let h = 1e-6;
         let mut worst: f64 = 0.0;
         for k in 0..start.len() {
@@ -106,11 +118,14 @@ fn the_jacobian_matches_central_differences() {
             assert_eq!(rp.len(), r.len());
             for i in 0..r.len() {
                 let fd = (rp[i] - rm[i]) / (2.0 * h);
-                let col = j.column(k).amax().max(1e-9);
+                // Relative to the column, or absolute where it is (next to) zero: with the
+                // attributes held, the scale along the vein normal no longer turns ∇φ, and
+                // differences of 1e-6 only see rounding there (1e-10).
+                let col = j.column(k).amax().max(1e-4);
                 worst = worst.max((fd - j[(i, k)]).abs() / col);
             }
         }
-        assert!(worst < 1e-5, "{levels:?} {fields:?}: {worst}");
+        assert!(worst < 1e-5, "{levels:?} {fields:?} exact {exact}: {worst}");
     }
     // The photographs' pixels as residuals of the geometry, the palette held.
     let dataset = Dataset::load(&data).unwrap();

@@ -309,8 +309,8 @@ fn samples_seen_too_obliquely_are_dropped_counted_and_the_rest_fit() {
 #[test]
 fn two_thousand_control_points_fit_sparse_and_say_which_nothing_sees() {
     // Points on the sphere (a Fibonacci lattice), far more than the strokes can tell
-    // apart; the weights are cut to the 8 nearest, so the normal matrix and the colours
-    // are solved matrix-free.
+    // apart; the weights are cut to the 8 nearest, so the normal matrix is formed
+    // block-sparse and factorised sparsely.
     let n = 2000;
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     let points: Vec<String> = (0..n)

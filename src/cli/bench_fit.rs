@@ -77,6 +77,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
             level_scale_px: 1.0,
             prior_weight: 0.0,
             smoothness_weight: 0.0,
+            exact_phase_gradient: true,
         },
         start: x0.clone(),
         neighbours: Vec::new(),

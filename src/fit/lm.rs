@@ -3,8 +3,8 @@
 //!
 //! Each iteration linearises the problem once (cost, gradient `g = Jᵀr` and Gauss–Newton
 //! matrix `H = JᵀJ`, robustly weighted, from [`NormalEquations`]) and solves
-//! `(H + λ D) δ = −g` by Cholesky, or for problems too large to form H by conjugate
-//! gradients on the product `v ↦ JᵀJ v` ([`Curvature::Product`]), with Marquardt's
+//! `(H + λ D) δ = −g` by Cholesky (dense, or sparse for problems whose H is formed
+//! block-sparse, [`Curvature::Sparse`]), with Marquardt's
 //! scaling `D = diag(H)` (floored, so a parameter no residual sees gets no step, rather
 //! than a singular system). A step is
 //! taken when the actual cost reduction is a positive share ρ of the predicted one; λ then
@@ -22,6 +22,8 @@ use argmin::core::{
 };
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
+
+use super::sparse::BlockSparse;
 
 /// What a least-squares problem gives the solver.
 pub trait NormalEquations {
@@ -41,26 +43,13 @@ pub struct Linearisation {
     pub hessian: Curvature,
 }
 
-/// `v ↦ JᵀJ v`.
-pub type ProductFn = Box<dyn Fn(&DVector<f64>) -> DVector<f64> + Send + Sync>;
-
-/// `JᵀJ`, as a matrix or as a product.
+/// `JᵀJ`, dense or block-sparse.
 pub enum Curvature {
-    /// The matrix: steps by Cholesky.
+    /// The matrix: steps by dense Cholesky.
     Dense(DMatrix<f64>),
-    /// `v ↦ JᵀJ v` and the diagonal of `JᵀJ`, for problems too large to form it: steps by
-    /// conjugate gradients preconditioned with the diagonal (matrix-free).
-    Product {
-        /// `diag(JᵀJ)`.
-        diagonal: DVector<f64>,
-        /// The diagonal blocks of `JᵀJ`, `size × size` each (row-major), for a block-Jacobi
-        /// preconditioner: parameters `[k·size, (k+1)·size)` form block k.
-        blocks: Vec<f64>,
-        /// Block size (1: plain Jacobi).
-        size: usize,
-        /// `v ↦ JᵀJ v`.
-        apply: ProductFn,
-    },
+    /// The blocks some residual sees, for problems too large for a dense matrix: steps by
+    /// sparse Cholesky.
+    Sparse(BlockSparse),
 }
 
 impl Curvature {
@@ -68,7 +57,7 @@ impl Curvature {
     pub fn diagonal(&self, i: usize) -> f64 {
         match self {
             Self::Dense(h) => h[(i, i)],
-            Self::Product { diagonal, .. } => diagonal[i],
+            Self::Sparse(h) => h.diagonal_entry(i),
         }
     }
 
@@ -76,146 +65,26 @@ impl Curvature {
     pub fn apply(&self, v: &DVector<f64>) -> DVector<f64> {
         match self {
             Self::Dense(h) => h * v,
-            Self::Product { apply, .. } => apply(v),
+            Self::Sparse(h) => DVector::from_vec(h.apply(v.as_slice())),
         }
     }
 
-    /// The matrix, formed if need be (column by column for a product).
-    pub fn to_dense(&self) -> DMatrix<f64> {
+    /// The step `(H + diag(shift)) δ = b` with the `held` parameters' rows and columns
+    /// left out (their step is 0); `None` when the damped matrix is not positive definite.
+    fn solve(&self, shift: &[f64], held: &[bool], b: &DVector<f64>) -> Option<DVector<f64>> {
         match self {
-            Self::Dense(h) => h.clone(),
-            Self::Product {
-                diagonal, apply, ..
-            } => {
-                let n = diagonal.len();
-                let mut h = DMatrix::zeros(n, n);
-                for j in 0..n {
-                    let mut e = DVector::zeros(n);
-                    e[j] = 1.0;
-                    h.set_column(j, &apply(&e));
+            Self::Dense(h) => {
+                let mut a = h.clone();
+                for (i, d) in shift.iter().enumerate() {
+                    a[(i, i)] += d;
                 }
-                h
+                a.cholesky().map(|c| c.solve(b))
             }
+            Self::Sparse(h) => h
+                .solve_shifted(shift, held, b.as_slice())
+                .map(DVector::from_vec),
         }
     }
-}
-
-/// Relative residual at which conjugate gradients stop: an inexact step, which the trust
-/// region accepts or refuses like any other.
-const CG_TOLERANCE: f64 = 1e-6;
-/// Most conjugate-gradient iterations per step.
-const CG_MAX_ITERATIONS: usize = 300;
-
-/// The inverse of the diagonal blocks of `H + diag(shift)` (held parameters set apart).
-struct Preconditioner {
-    size: usize,
-    inverses: Vec<DMatrix<f64>>,
-}
-
-impl Preconditioner {
-    fn new(h: &Curvature, shift: &[f64], held: &[bool]) -> Self {
-        let n = shift.len();
-        let (size, blocks): (usize, Option<&Vec<f64>>) = match h {
-            Curvature::Product { blocks, size, .. }
-                if *size > 0 && n.is_multiple_of(*size) && blocks.len() == n * size =>
-            {
-                (*size, Some(blocks))
-            }
-            _ => (1, None),
-        };
-        let inverses = (0..n / size)
-            .map(|k| {
-                let mut m = DMatrix::from_fn(size, size, |a, b| match blocks {
-                    Some(blocks) => blocks[k * size * size + a * size + b],
-                    None => h.diagonal(k * size + a) * f64::from(u8::from(a == b)),
-                });
-                for a in 0..size {
-                    let i = k * size + a;
-                    if held[i] {
-                        m.row_mut(a).fill(0.0);
-                        m.column_mut(a).fill(0.0);
-                        m[(a, a)] = 1.0;
-                    } else {
-                        m[(a, a)] += shift[i];
-                    }
-                }
-                let fallback = DMatrix::from_fn(size, size, |a, b| {
-                    if a == b && m[(a, a)] > 0.0 {
-                        1.0 / m[(a, a)]
-                    } else {
-                        0.0
-                    }
-                });
-                m.cholesky().map_or(fallback, |c| c.inverse())
-            })
-            .collect();
-        Self { size, inverses }
-    }
-
-    fn apply(&self, r: &DVector<f64>) -> DVector<f64> {
-        let mut z = DVector::zeros(r.len());
-        for (k, inverse) in self.inverses.iter().enumerate() {
-            let range = k * self.size..(k + 1) * self.size;
-            let block = inverse * r.rows(range.start, self.size);
-            z.rows_mut(range.start, self.size).copy_from(&block);
-        }
-        z
-    }
-}
-
-/// Solves `(H + diag(shift)) x = b` by conjugate gradients preconditioned with the
-/// diagonal blocks of `H + diag(shift)`, over the unheld entries (`held` stay 0).
-fn conjugate_gradients(
-    h: &Curvature,
-    shift: &[f64],
-    held: &[bool],
-    b: &DVector<f64>,
-) -> DVector<f64> {
-    let n = b.len();
-    let operator = |v: &DVector<f64>| {
-        let mut out = h.apply(v);
-        for i in 0..n {
-            out[i] = if held[i] {
-                0.0
-            } else {
-                out[i] + shift[i] * v[i]
-            };
-        }
-        out
-    };
-    let preconditioner = Preconditioner::new(h, shift, held);
-    let mut x = DVector::zeros(n);
-    let mut r = b.clone();
-    for i in 0..n {
-        if held[i] {
-            r[i] = 0.0;
-        }
-    }
-    let norm_b = r.norm();
-    if norm_b == 0.0 {
-        return x;
-    }
-    let mut z = preconditioner.apply(&r);
-    let mut p = z.clone();
-    let mut rz = r.dot(&z);
-    for _ in 0..CG_MAX_ITERATIONS {
-        let ap = operator(&p);
-        let pap = p.dot(&ap);
-        if pap <= 0.0 || !pap.is_finite() {
-            break;
-        }
-        let alpha = rz / pap;
-        x += &p * alpha;
-        r -= &ap * alpha;
-        if r.norm() <= CG_TOLERANCE * norm_b {
-            break;
-        }
-        z = preconditioner.apply(&r);
-        let rz_next = r.dot(&z);
-        p = &z + &p * (rz_next / rz);
-        rz = rz_next;
-    }
-    x
 }
 
 /// Why the solver stopped.
@@ -386,23 +255,11 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
             return Ok((state.param(x).cost(lin.cost).gradient(lin.gradient), None));
         }
         for _ in 0..MAX_REFUSALS {
-            let step = match &lin.hessian {
-                Curvature::Dense(h) => {
-                    let mut a = h.clone();
-                    for (i, d) in scaling.iter().enumerate() {
-                        a[(i, i)] += self.lambda * d;
-                    }
-                    let Some(cholesky) = a.cholesky() else {
-                        self.lambda *= self.nu;
-                        self.nu *= 2.0;
-                        continue;
-                    };
-                    cholesky.solve(&(-&lin.gradient))
-                }
-                product => {
-                    let shift: Vec<f64> = scaling.iter().map(|d| self.lambda * d).collect();
-                    conjugate_gradients(product, &shift, &held, &(-&lin.gradient))
-                }
+            let shift: Vec<f64> = scaling.iter().map(|d| self.lambda * d).collect();
+            let Some(step) = lin.hessian.solve(&shift, &held, &(-&lin.gradient)) else {
+                self.lambda *= self.nu;
+                self.nu *= 2.0;
+                continue;
             };
             let mut curvature = lin.hessian.apply(&step);
             for i in (0..n).filter(|&i| held[i]) {
@@ -523,42 +380,37 @@ mod tests {
         }
     }
 
-    /// The same residuals, with `JᵀJ` as a product (conjugate-gradient steps) and its
-    /// diagonal blocks of the given size.
-    struct ProductResiduals<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)>(F, usize);
+    /// The same residuals, with `JᵀJ` block-sparse (sparse Cholesky steps), blocks of the
+    /// given size.
+    struct SparseResiduals<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)>(F, usize);
 
-    impl<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)> NormalEquations for ProductResiduals<F> {
+    impl<F: Fn(&DVector<f64>) -> (DVector<f64>, DMatrix<f64>)> NormalEquations for SparseResiduals<F> {
         fn cost(&self, x: &DVector<f64>) -> Result<f64, Error> {
             Ok(0.5 * (self.0)(x).0.norm_squared())
         }
         fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, Error> {
             let (r, j) = (self.0)(x);
-            let jt = j.transpose();
-            let diagonal =
-                DVector::from_iterator(j.ncols(), j.column_iter().map(|c| c.norm_squared()));
             let (n, size) = (j.ncols(), self.1);
-            let h = &jt * &j;
-            let blocks = (0..n / size)
-                .flat_map(|k| {
-                    let h = &h;
-                    (0..size * size).map(move |e| h[(k * size + e / size, k * size + e % size)])
-                })
+            // Every residual its own group over all columns, row-major.
+            let columns: Vec<usize> = (0..n).collect();
+            let rows: Vec<Vec<f64>> = j
+                .row_iter()
+                .map(|row| row.iter().copied().collect())
+                .collect();
+            let groups: Vec<(&[usize], &[f64])> = rows
+                .iter()
+                .map(|row| (columns.as_slice(), row.as_slice()))
                 .collect();
             Ok(Linearisation {
                 cost: 0.5 * r.norm_squared(),
-                gradient: &jt * &r,
-                hessian: Curvature::Product {
-                    diagonal,
-                    blocks,
-                    size,
-                    apply: Box::new(move |v| &jt * (&j * v)),
-                },
+                gradient: j.transpose() * &r,
+                hessian: Curvature::Sparse(BlockSparse::normal_matrix(&groups, n / size, size)),
             })
         }
     }
 
     #[test]
-    fn conjugate_gradient_steps_reach_the_same_minimum() {
+    fn sparse_steps_reach_the_same_minimum() {
         let residuals = |x: &DVector<f64>| {
             (
                 DVector::from_vec(vec![
@@ -581,10 +433,10 @@ mod tests {
             200,
         )
         .unwrap();
-        // Plain Jacobi (blocks of 1) and block Jacobi (one block of 3: the exact inverse).
+        // Blocks of one parameter and one block of all three.
         for size in [1, 3] {
             let product = minimise(
-                ProductResiduals(residuals, size),
+                SparseResiduals(residuals, size),
                 start.clone(),
                 LevenbergMarquardt::default(),
                 200,

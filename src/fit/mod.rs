@@ -24,6 +24,7 @@ pub mod lm;
 pub mod local;
 pub mod observations;
 pub mod problem;
+pub mod sparse;
 pub mod weights;
 
 use std::time::Instant;
@@ -33,7 +34,7 @@ use serde::Serialize;
 
 use crate::colour::{rgb_linear_to_srgb, rgb_srgb_to_linear};
 use crate::error::{Error, InputError, Result};
-use crate::project::{FitField, Levels, Project};
+use crate::project::{FitField, Levels, PhaseGradient, Project};
 use crate::simulate::crest_level;
 use crate::tcf::control_set::Uncertainty;
 use crate::tcf::{ControlPoint, ControlSet, Tcf};
@@ -313,6 +314,7 @@ fn geometric_settings(project: &Project, levels: Option<Levels>, crest: f64) -> 
         level_scale_px: s.level_scale_px,
         prior_weight: s.prior_weight,
         smoothness_weight: s.smoothness_weight,
+        exact_phase_gradient: s.phase_gradient == PhaseGradient::Exact,
     }
 }
 
@@ -380,7 +382,7 @@ fn observability(h: &DMatrix<f64>, m: usize, cost: f64) -> (Vec<bool>, Vec<Optio
 fn diagonal_observability(h: &lm::Curvature, m: usize, cost: f64) -> (Vec<bool>, Vec<Option<f64>>) {
     let p = match h {
         lm::Curvature::Dense(h) => h.ncols(),
-        lm::Curvature::Product { diagonal, .. } => diagonal.len(),
+        lm::Curvature::Sparse(h) => h.len(),
     };
     let largest = (0..p).map(|i| h.diagonal(i)).fold(0.0, f64::max);
     let sigma2 = 2.0 * cost / (m as f64 - p as f64).max(1.0);

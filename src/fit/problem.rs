@@ -28,7 +28,7 @@
 
 use std::borrow::Cow;
 
-use glam::{DVec2, DVec3};
+use glam::{DMat3, DVec2, DVec3};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -40,6 +40,7 @@ use super::colours::ColourSample;
 use super::lm::{Curvature, Linearisation, NormalEquations};
 use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
 use super::observations::Observations;
+use super::sparse::{BlockSparse, RowGroup};
 use super::weights::{LogRow, Row, WeightTable, Weighting};
 
 /// Where the model has no vein direction or no phase gradient, the residual is this many
@@ -256,6 +257,8 @@ pub struct ResidualSettings {
     pub prior_weight: f64,
     /// Weight of the prior pulling neighbouring control points' parameters together.
     pub smoothness_weight: f64,
+    /// Whether `∇φ` includes the attributes' gradient (else they are held at the point).
+    pub exact_phase_gradient: bool,
 }
 
 /// Photograph pixels as residuals of the geometry, the palette colours held: per pixel the
@@ -396,9 +399,10 @@ impl GeometricProblem<'_> {
     ) -> Vec<Column> {
         let (points, w, gw) = row;
         let per_point = self.layout.per_point();
+        let held = !self.settings.exact_phase_gradient;
         // For positions: the interpolated attributes, Σ w ∇ln f and Σ ∂φ/∂A ∇A.
         let moving = log.map(|log| {
-            let (a, ga) = Self::interpolate(attributes, row);
+            let (a, ga) = self.interpolate(attributes, row);
             let mean = log
                 .0
                 .iter()
@@ -421,6 +425,10 @@ impl GeometricProblem<'_> {
                     value += l.dvalue[m] * b;
                 }
                 let (grad_u, hessian_u) = (log.0[e], log.1[e]);
+                if held {
+                    // ∇φ moves with the attributes only: −w b·∂∇φ/∂A ∇ln fᵀ.
+                    return (phase, value, grad_u, DMat3::ZERO, gradient);
+                }
                 let lead = gradient + (grad_u - *mean) * phase - *gamma;
                 (phase, value, grad_u, hessian_u, lead)
             });
@@ -438,9 +446,14 @@ impl GeometricProblem<'_> {
                     )
                 } else {
                     let f = factors[j * per_point + k];
+                    let through_weights = if held {
+                        DVec3::ZERO
+                    } else {
+                        gw * l.dphase[local]
+                    };
                     Column {
                         phase: w * l.dphase[local] * f,
-                        gradient: (l.dphase_gradient[local] * w + gw * l.dphase[local]) * f,
+                        gradient: (l.dphase_gradient[local] * w + through_weights) * f,
                         value: w * l.dvalue[local] * f,
                     }
                 };
@@ -449,16 +462,20 @@ impl GeometricProblem<'_> {
         out
     }
 
-    /// The local attributes at a sample whose weight row is `row`.
-    fn interpolate(attributes: &[[f64; LOCAL]], row: Row) -> ([f64; LOCAL], [DVec3; LOCAL]) {
+    /// The local attributes at a sample whose weight row is `row`, and their world
+    /// gradients (zero when the attributes are held for `∇φ`).
+    fn interpolate(&self, attributes: &[[f64; LOCAL]], row: Row) -> ([f64; LOCAL], [DVec3; LOCAL]) {
         let (points, w, gw) = row;
+        let held = !self.settings.exact_phase_gradient;
         let mut a = [0.0; LOCAL];
         let mut ga = [DVec3::ZERO; LOCAL];
         for ((&j, w), gw) in points.iter().zip(w).zip(gw) {
             let point = &attributes[j as usize];
             for l in 0..LOCAL {
                 a[l] += w * point[l];
-                ga[l] += *gw * point[l];
+                if !held {
+                    ga[l] += *gw * point[l];
+                }
             }
         }
         (a, ga)
@@ -477,7 +494,7 @@ impl GeometricProblem<'_> {
         if with_jacobian {
             return self.local(attributes, position, row);
         }
-        let (a, ga) = Self::interpolate(attributes, row);
+        let (a, ga) = self.interpolate(attributes, row);
         let (phase, phase_gradient, value) = super::local::local_values(
             self.kind,
             &self.params,
@@ -498,7 +515,7 @@ impl GeometricProblem<'_> {
 
     /// Local derivatives at a surface point whose weight row is `row`.
     fn local(&self, attributes: &[[f64; LOCAL]], position: DVec3, row: Row) -> LocalDerivatives {
-        let (a, ga) = Self::interpolate(attributes, row);
+        let (a, ga) = self.interpolate(attributes, row);
         local_derivatives(
             self.kind,
             &self.params,
@@ -965,59 +982,18 @@ impl NormalEquations for GeometricProblem<'_> {
             }
         });
         if p > DENSE_PARAMETERS {
-            // Matrix-free: JᵀJ v = Σ_B J_Bᵀ (J_B v_B), and its diagonal.
-            let diagonal = ordered_sum(&blocks, p, |d, b| {
-                let width = b.columns.len();
-                for k in 0..b.residuals.len() {
-                    let row = &b.jacobian[k * width..(k + 1) * width];
-                    for (&c, j) in b.columns.iter().zip(row) {
-                        d[c] += j * j;
-                    }
-                }
-            });
-            // The per-point diagonal blocks, for the preconditioner: a block's columns come
-            // in runs of `per_point`, one run per control point.
+            // JᵀJ block-sparse (a block per pair of control points some residual sees
+            // together), for sparse Cholesky steps.
+            let groups: Vec<RowGroup> = blocks
+                .iter()
+                .map(|b| (b.columns.as_slice(), b.jacobian.as_slice()))
+                .collect();
             let size = self.layout.per_point();
-            let point_blocks = ordered_sum(&blocks, p * size, |m, b| {
-                let width = b.columns.len();
-                for k in 0..b.residuals.len() {
-                    let row = &b.jacobian[k * width..(k + 1) * width];
-                    for (run, values) in b.columns.chunks(size).zip(row.chunks(size)) {
-                        let point = run[0] / size;
-                        let target = &mut m[point * size * size..(point + 1) * size * size];
-                        for (&ca, va) in run.iter().zip(values) {
-                            for (&cc, vc) in run.iter().zip(values) {
-                                if ca / size == point && cc / size == point {
-                                    target[(ca % size) * size + cc % size] += va * vc;
-                                }
-                            }
-                        }
-                    }
-                }
-            });
-            let blocks = std::sync::Arc::new(blocks);
-            let apply = move |v: &DVector<f64>| -> DVector<f64> {
-                let out = ordered_sum(&blocks, p, |out, b| {
-                    let width = b.columns.len();
-                    for k in 0..b.residuals.len() {
-                        let row = &b.jacobian[k * width..(k + 1) * width];
-                        let jv: f64 = b.columns.iter().zip(row).map(|(&c, j)| j * v[c]).sum();
-                        for (&c, j) in b.columns.iter().zip(row) {
-                            out[c] += j * jv;
-                        }
-                    }
-                });
-                DVector::from_vec(out)
-            };
+            let matrix = BlockSparse::normal_matrix(&groups, p / size, size);
             return Ok(Linearisation {
                 cost,
                 gradient: DVector::from_vec(gradient),
-                hessian: Curvature::Product {
-                    diagonal: DVector::from_vec(diagonal),
-                    blocks: point_blocks,
-                    size,
-                    apply: Box::new(apply),
-                },
+                hessian: Curvature::Sparse(matrix),
             });
         }
         // JᵀJ block by block: each block's `J_Bᵀ J_B` is a small matrix product over the
@@ -1046,7 +1022,6 @@ impl NormalEquations for GeometricProblem<'_> {
     }
 }
 
-/// Element-wise sum of two equal-length vectors.
 /// Parts the residual blocks are split into for a sum: a fixed number, not one per
 /// thread, so that every sum adds the same numbers in the same order whatever the
 /// number of threads, and a fit gives the same bits on one core or many.
@@ -1075,8 +1050,8 @@ fn ordered_sum(
     total
 }
 
-/// Above this many parameters the normal matrix is not formed: steps come from
-/// conjugate gradients on the product `JᵀJ v`.
+/// Above this many parameters the normal matrix is formed block-sparse
+/// ([`BlockSparse`]) and steps come from its sparse Cholesky factorisation.
 pub const DENSE_PARAMETERS: usize = 1500;
 
 #[cfg(test)]

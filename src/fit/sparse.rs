@@ -1,0 +1,479 @@
+//! The Gauss–Newton matrix `JᵀJ` of a problem with many control points, formed sparsely.
+//!
+//! With the weights truncated to the K nearest control points, a residual sees the
+//! parameters of at most K points, so `JᵀJ` is block-sparse: one `size × size` block per
+//! pair of control points that some residual sees together (`size` parameters per point).
+//! [`BlockSparse`] stores those blocks row by row (both triangles, block columns sorted) and
+//! solves the damped normal equations by a sparse Cholesky factorisation: forming it costs
+//! one pass over the Jacobian, and the factor's fill stays small, since control points
+//! only meet their neighbours.
+
+use std::collections::HashSet;
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{MatMut, Side};
+use rayon::prelude::*;
+
+/// A group of residual rows that see the same parameters: its columns (parameter
+/// `point·size + k` is parameter k of a control point; any order, each at most once) and
+/// its Jacobian, row-major with one row per residual over those columns.
+pub type RowGroup<'a> = (&'a [usize], &'a [f64]);
+
+/// Parts the groups are split into for a sum: a fixed number, not one per thread, so that
+/// every sum adds the same numbers in the same order whatever the number of threads.
+const SUM_PARTS: usize = 4;
+
+/// A symmetric matrix of `points × points` blocks of `size × size`, only the blocks that
+/// can be nonzero stored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlockSparse {
+    size: usize,
+    /// Block row `i`'s blocks are `starts[i]..starts[i + 1]`.
+    starts: Vec<usize>,
+    /// Each stored block's column (a control point), sorted within its row.
+    neighbours: Vec<u32>,
+    /// The blocks, `size × size` row-major each, in the order of `neighbours`.
+    values: Vec<f64>,
+}
+
+/// The control points of a group's columns (distinct, in order of first appearance) and
+/// per column the index of its point among them.
+fn group_points(columns: &[usize], size: usize) -> (Vec<u32>, Vec<usize>) {
+    let mut points: Vec<u32> = Vec::new();
+    let local = columns
+        .iter()
+        .map(|&c| {
+            let point = (c / size) as u32;
+            // Columns come in runs per point: the last one found is the likely match.
+            match points.iter().rposition(|&p| p == point) {
+                Some(k) => k,
+                None => {
+                    points.push(point);
+                    points.len() - 1
+                }
+            }
+        })
+        .collect();
+    (points, local)
+}
+
+impl BlockSparse {
+    /// `JᵀJ` of the row groups, for `points` control points of `size` parameters each.
+    ///
+    /// # Panics
+    /// If a group's columns name a point past `points`.
+    pub fn normal_matrix(groups: &[RowGroup], points: usize, size: usize) -> Self {
+        let mut matrix = Self::pattern(groups, points, size);
+        let run = groups.len().div_ceil(SUM_PARTS).max(1);
+        let parts: Vec<Vec<f64>> = groups
+            .par_chunks(run)
+            .map(|chunk| {
+                let mut sum = vec![0.0; matrix.values.len()];
+                let (mut slots, mut local_h) = (Vec::new(), Vec::new());
+                for &(columns, jacobian) in chunk {
+                    matrix.add_group(&mut sum, (&mut slots, &mut local_h), columns, jacobian);
+                }
+                sum
+            })
+            .collect();
+        for part in parts {
+            matrix
+                .values
+                .iter_mut()
+                .zip(part)
+                .for_each(|(t, v)| *t += v);
+        }
+        matrix
+    }
+
+    /// The blocks some group sees, all zero.
+    fn pattern(groups: &[RowGroup], points: usize, size: usize) -> Self {
+        assert!(size > 0, "blocks of no parameters");
+        // Many groups see the same points (neighbouring samples): pairs from each distinct
+        // set once.
+        let sets: HashSet<Vec<u32>> = groups
+            .par_iter()
+            .filter(|(columns, _)| !columns.is_empty())
+            .map(|(columns, _)| {
+                let mut set = group_points(columns, size).0;
+                set.sort_unstable();
+                set
+            })
+            .collect();
+        let mut rows: Vec<Vec<u32>> = vec![Vec::new(); points];
+        for set in &sets {
+            for &a in set {
+                rows[a as usize].extend_from_slice(set);
+            }
+        }
+        rows.par_iter_mut().for_each(|row| {
+            row.sort_unstable();
+            row.dedup();
+        });
+        let mut starts = Vec::with_capacity(points + 1);
+        starts.push(0);
+        for row in &rows {
+            starts.push(starts.last().unwrap() + row.len());
+        }
+        let neighbours: Vec<u32> = rows.concat();
+        let values = vec![0.0; neighbours.len() * size * size];
+        Self {
+            size,
+            starts,
+            neighbours,
+            values,
+        }
+    }
+
+    /// The index of block `(i, j)` among the stored ones.
+    fn slot(&self, i: u32, j: u32) -> Option<usize> {
+        let range = self.starts[i as usize]..self.starts[i as usize + 1];
+        self.neighbours[range.clone()]
+            .binary_search(&j)
+            .ok()
+            .map(|k| range.start + k)
+    }
+
+    /// Adds one group's `J_Gᵀ J_G` into `values` (laid out as `self.values`); `slots` and
+    /// `local_h` are scratch space.
+    fn add_group(
+        &self,
+        values: &mut [f64],
+        (slots, local_h): (&mut Vec<usize>, &mut Vec<f64>),
+        columns: &[usize],
+        jacobian: &[f64],
+    ) {
+        let width = columns.len();
+        if width == 0 {
+            return;
+        }
+        let (points, local) = group_points(columns, self.size);
+        let g = points.len();
+        slots.clear();
+        for &a in &points {
+            for &b in &points {
+                slots.push(
+                    self.slot(a, b)
+                        .expect("the pattern holds every pair of a group"),
+                );
+            }
+        }
+        // The group's own J_Gᵀ J_G first, in contiguous rows (vectorised), then added into
+        // the blocks once, however many rows the group has.
+        let rows = jacobian.len() / width;
+        if rows == 1 {
+            return self.scatter(values, slots, &local, columns, g, |a, b| {
+                jacobian[a] * jacobian[b]
+            });
+        }
+        local_h.clear();
+        local_h.resize(width * width, 0.0);
+        for row in jacobian.chunks_exact(width) {
+            for (&ja, target) in row.iter().zip(local_h.chunks_exact_mut(width)) {
+                if ja == 0.0 {
+                    continue;
+                }
+                for (t, &jb) in target.iter_mut().zip(row) {
+                    *t += ja * jb;
+                }
+            }
+        }
+        self.scatter(values, slots, &local, columns, g, |a, b| {
+            local_h[a * width + b]
+        });
+    }
+
+    /// Adds `entry(a, b)` for every pair of a group's columns into the blocks.
+    fn scatter(
+        &self,
+        values: &mut [f64],
+        slots: &[usize],
+        local: &[usize],
+        columns: &[usize],
+        g: usize,
+        entry: impl Fn(usize, usize) -> f64,
+    ) {
+        let (size, s2) = (self.size, self.size * self.size);
+        for (a, (&pa, &ca)) in local.iter().zip(columns).enumerate() {
+            let slots = &slots[pa * g..(pa + 1) * g];
+            let base = (ca % size) * size;
+            for (b, (&pb, &cb)) in local.iter().zip(columns).enumerate() {
+                values[slots[pb] * s2 + base + cb % size] += entry(a, b);
+            }
+        }
+    }
+
+    /// Parameters in all: points × size.
+    pub fn len(&self) -> usize {
+        (self.starts.len() - 1) * self.size
+    }
+
+    /// Whether the matrix has no parameters.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Blocks stored (of points² possible).
+    pub fn stored_blocks(&self) -> usize {
+        self.neighbours.len()
+    }
+
+    /// The diagonal blocks, `size × size` row-major each, point after point (zero for a
+    /// point no group sees).
+    pub fn diagonal_blocks(&self) -> Vec<f64> {
+        let s2 = self.size * self.size;
+        let mut blocks = vec![0.0; self.len() * self.size];
+        for i in 0..self.starts.len() - 1 {
+            if let Some(k) = self.slot(i as u32, i as u32) {
+                blocks[i * s2..(i + 1) * s2].copy_from_slice(&self.values[k * s2..(k + 1) * s2]);
+            }
+        }
+        blocks
+    }
+
+    /// Diagonal entry `i` (0 for a point no group sees).
+    pub fn diagonal_entry(&self, i: usize) -> f64 {
+        let (point, k) = (i / self.size, i % self.size);
+        self.slot(point as u32, point as u32).map_or(0.0, |slot| {
+            self.values[slot * self.size * self.size + k * self.size + k]
+        })
+    }
+
+    /// The diagonal.
+    pub fn diagonal(&self) -> Vec<f64> {
+        let blocks = self.diagonal_blocks();
+        (0..self.len())
+            .map(|i| blocks[i * self.size + i % self.size])
+            .collect()
+    }
+
+    /// Solves `(self + diag(shift)) x = b` by a sparse Cholesky factorisation (faer's, with
+    /// a fill-reducing ordering), the rows and columns of `held` parameters replaced by the
+    /// identity's and their right-hand side by 0, so their step is 0. `None` when the
+    /// shifted matrix is not positive definite.
+    ///
+    /// # Panics
+    /// If `shift`, `held` or `b` is not `self.len()` long.
+    pub fn solve_shifted(&self, shift: &[f64], held: &[bool], b: &[f64]) -> Option<Vec<f64>> {
+        let n = self.len();
+        assert!(
+            shift.len() == n && held.len() == n && b.len() == n,
+            "lengths"
+        );
+        let (size, s2) = (self.size, self.size * self.size);
+        let mut entries = Vec::with_capacity(self.values.len() / 2 + n);
+        for i in 0..self.starts.len() - 1 {
+            for k in self.starts[i]..self.starts[i + 1] {
+                let j = self.neighbours[k] as usize;
+                if j > i {
+                    break;
+                }
+                let block = &self.values[k * s2..(k + 1) * s2];
+                for a in 0..size {
+                    let r = i * size + a;
+                    for c in (j * size..(j + 1) * size).filter(|&c| c <= r) {
+                        if held[r] || held[c] {
+                            continue;
+                        }
+                        let mut val = block[a * size + c - j * size];
+                        if r == c {
+                            val += shift[r];
+                        }
+                        entries.push(Triplet::new(r, c, val));
+                    }
+                }
+            }
+        }
+        entries.extend((0..n).filter(|&i| held[i]).map(|i| Triplet::new(i, i, 1.0)));
+        // A point no group sees has no diagonal block: its diagonal is the shift alone.
+        for i in 0..self.starts.len() - 1 {
+            if self.slot(i as u32, i as u32).is_none() {
+                let free = (i * size..(i + 1) * size).filter(|&r| !held[r]);
+                entries.extend(free.map(|r| Triplet::new(r, r, shift[r])));
+            }
+        }
+        let matrix = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries).ok()?;
+        let llt = matrix.sp_cholesky(Side::Lower).ok()?;
+        let mut x: Vec<f64> = b
+            .iter()
+            .zip(held)
+            .map(|(&v, &h)| if h { 0.0 } else { v })
+            .collect();
+        llt.solve_in_place(MatMut::from_column_major_slice_mut(&mut x, n, 1));
+        x.iter().all(|v| v.is_finite()).then_some(x)
+    }
+
+    /// `self · v`, block row by block row (in parallel; each row summed in a fixed order).
+    ///
+    /// # Panics
+    /// If `v.len() != self.len()`.
+    pub fn apply(&self, v: &[f64]) -> Vec<f64> {
+        assert_eq!(v.len(), self.len(), "vector length");
+        let (size, s2) = (self.size, self.size * self.size);
+        let mut out = vec![0.0; v.len()];
+        out.par_chunks_mut(size).enumerate().for_each(|(i, out)| {
+            for k in self.starts[i]..self.starts[i + 1] {
+                let j = self.neighbours[k] as usize;
+                let block = &self.values[k * s2..(k + 1) * s2];
+                let x = &v[j * size..(j + 1) * size];
+                for (o, block_row) in out.iter_mut().zip(block.chunks_exact(size)) {
+                    *o += block_row.iter().zip(x).map(|(b, x)| b * x).sum::<f64>();
+                }
+            }
+        });
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    /// A group's columns and Jacobian, owned.
+    type OwnedGroup = (Vec<usize>, Vec<f64>);
+
+    /// Groups of rows over overlapping points, some sharing their point sets, with the dense
+    /// Jacobian they make together.
+    fn groups() -> (Vec<OwnedGroup>, DMatrix<f64>) {
+        let (points, size) = (7, 3);
+        let sets: [&[usize]; 5] = [&[0, 2, 5], &[5, 2, 0], &[1], &[3, 4, 5, 6], &[6, 0]];
+        let mut groups = Vec::new();
+        let mut dense_rows: Vec<Vec<f64>> = Vec::new();
+        let mut seed = 1u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for (n, set) in sets.iter().enumerate() {
+            let columns: Vec<usize> = set
+                .iter()
+                .flat_map(|&p| (0..size).map(move |k| p * size + k))
+                .collect();
+            let rows = n + 1;
+            let mut jacobian = Vec::new();
+            for _ in 0..rows {
+                let mut dense = vec![0.0; points * size];
+                for &c in &columns {
+                    // Some exact zeros, which the sum skips.
+                    let value = if c % 4 == 1 { 0.0 } else { next() };
+                    jacobian.push(value);
+                    dense[c] = value;
+                }
+                dense_rows.push(dense);
+            }
+            groups.push((columns, jacobian));
+        }
+        // Groups over single parameters, as the priors have: one, and two of two points.
+        for columns in [vec![4], vec![5, 18]] {
+            let mut dense = vec![0.0; points * size];
+            let mut jacobian = Vec::new();
+            for &c in &columns {
+                let value = next();
+                jacobian.push(value);
+                dense[c] = value;
+            }
+            dense_rows.push(dense);
+            groups.push((columns, jacobian));
+        }
+        let j = DMatrix::from_fn(dense_rows.len(), points * size, |r, c| dense_rows[r][c]);
+        (groups, j)
+    }
+
+    #[test]
+    fn the_normal_matrix_and_its_product_match_the_dense_ones() {
+        let (groups, j) = groups();
+        let views: Vec<RowGroup> = groups
+            .iter()
+            .map(|(c, v)| (c.as_slice(), v.as_slice()))
+            .collect();
+        let sparse = BlockSparse::normal_matrix(&views, 7, 3);
+        let h = j.transpose() * &j;
+        assert_eq!(sparse.len(), 21);
+        // Pairs seen together: {0,2,5}² (9), {1}² (1), {3,4,5,6}² (16, one of them (5,5)
+        // again), {0,6}² (2 new ones), then {1}² again and {1,6}² (2 new ones).
+        assert_eq!(sparse.stored_blocks(), 9 + 1 + 15 + 2 + 2);
+        let v: Vec<f64> = (0..21).map(|i| (i as f64 * 0.37).sin()).collect();
+        let dense = &h * nalgebra::DVector::from_vec(v.clone());
+        for (a, b) in sparse.apply(&v).iter().zip(dense.iter()) {
+            assert!((a - b).abs() < 1e-12, "{a} {b}");
+        }
+        for (i, d) in sparse.diagonal().iter().enumerate() {
+            assert!((d - h[(i, i)]).abs() < 1e-12);
+        }
+        let blocks = sparse.diagonal_blocks();
+        for p in 0..7 {
+            for a in 0..3 {
+                for b in 0..3 {
+                    assert!((blocks[p * 9 + a * 3 + b] - h[(p * 3 + a, p * 3 + b)]).abs() < 1e-12);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn damped_steps_match_the_dense_solve_and_hold_what_they_are_told() {
+        let (groups, j) = groups();
+        let views: Vec<RowGroup> = groups
+            .iter()
+            .map(|(c, v)| (c.as_slice(), v.as_slice()))
+            .collect();
+        // Point 7 (parameters 21..24) is seen by nothing: the shift alone holds it.
+        let sparse = BlockSparse::normal_matrix(&views, 8, 3);
+        let mut h = DMatrix::zeros(24, 24);
+        h.view_mut((0, 0), (21, 21))
+            .copy_from(&(j.transpose() * &j));
+        let shift: Vec<f64> = (0..24).map(|i| 0.1 + 0.01 * i as f64).collect();
+        let mut held = vec![false; 24];
+        held[2] = true;
+        held[13] = true;
+        let b: Vec<f64> = (0..24).map(|i| (i as f64 * 0.7).cos()).collect();
+        let x = sparse.solve_shifted(&shift, &held, &b).unwrap();
+        // The same system, dense: held rows and columns replaced by the identity's.
+        let mut a = h.clone();
+        for i in 0..24 {
+            a[(i, i)] += shift[i];
+        }
+        let mut rhs = nalgebra::DVector::from_vec(b.clone());
+        for i in (0..24).filter(|&i| held[i]) {
+            a.row_mut(i).fill(0.0);
+            a.column_mut(i).fill(0.0);
+            a[(i, i)] = 1.0;
+            rhs[i] = 0.0;
+        }
+        let dense = a.cholesky().unwrap().solve(&rhs);
+        for (i, (s, d)) in x.iter().zip(dense.iter()).enumerate() {
+            assert!((s - d).abs() < 1e-10 * d.abs().max(1.0), "{i}: {s} {d}");
+        }
+        assert_eq!((x[2], x[13]), (0.0, 0.0));
+        // Without the shift, the unseen point makes it singular: refused, not NaN.
+        assert!(sparse.solve_shifted(&[0.0; 24], &[false; 24], &b).is_none());
+    }
+
+    #[test]
+    fn the_sum_does_not_depend_on_the_threads() {
+        let (groups, _) = groups();
+        let views: Vec<RowGroup> = groups
+            .iter()
+            .map(|(c, v)| (c.as_slice(), v.as_slice()))
+            .collect();
+        let many = BlockSparse::normal_matrix(&views, 7, 3);
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| BlockSparse::normal_matrix(&views, 7, 3));
+        assert_eq!(many, one);
+    }
+
+    #[test]
+    fn points_no_group_sees_have_empty_rows() {
+        let sparse = BlockSparse::normal_matrix(&[(&[3, 2], &[2.0, 1.0])], 3, 2);
+        assert_eq!(sparse.stored_blocks(), 1);
+        assert_eq!(sparse.diagonal(), vec![0.0, 0.0, 1.0, 4.0, 0.0, 0.0]);
+        assert_eq!(sparse.apply(&[1.0; 6]), vec![0.0, 0.0, 3.0, 6.0, 0.0, 0.0]);
+    }
+}
