@@ -306,12 +306,9 @@ fn samples_seen_too_obliquely_are_dropped_counted_and_the_rest_fit() {
     assert!(median_axis_error(&truth, &fitted) <= 2.0, "{summary}");
 }
 
-#[test]
-fn two_thousand_control_points_fit_sparse_and_say_which_nothing_sees() {
-    // Points on the sphere (a Fibonacci lattice), far more than the strokes can tell
-    // apart; the weights are cut to the 8 nearest, so the normal matrix is formed
-    // block-sparse and factorised sparsely.
-    let n = 2000;
+/// `n` sine control points on the test sphere (a Fibonacci lattice), rotations varying
+/// smoothly, in controls.json form with radius `radius`.
+fn lattice_controls(n: u32, radius: f64) -> String {
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     let points: Vec<String> = (0..n)
         .map(|i| {
@@ -327,10 +324,18 @@ fn two_thousand_control_points_fit_sparse_and_say_which_nothing_sees() {
             )
         })
         .collect();
-    let controls = format!(
-        r#"{{"order": 2, "radius": 0.1, "control_points": [{}]}}"#,
+    format!(
+        r#"{{"order": 2, "radius": {radius}, "control_points": [{}]}}"#,
         points.join(",")
-    );
+    )
+}
+
+#[test]
+fn two_thousand_control_points_fit_sparse_and_say_which_nothing_sees() {
+    // Far more points than the strokes can tell apart; the weights are cut to the 8
+    // nearest, so the normal matrix is formed block-sparse and factorised sparsely.
+    let n = 2000;
+    let controls = lattice_controls(n, 0.1);
     let dir = tempfile::tempdir().unwrap();
     sphere_scene(
         dir.path(),
@@ -343,7 +348,7 @@ fn two_thousand_control_points_fit_sparse_and_say_which_nothing_sees() {
     let (fitted, summary) = fit(&data, &dir.path().join("fit"));
     assert_finite(&fitted);
     assert_eq!(fitted.control_points.len(), n as usize);
-    assert_eq!(summary["uncertainty"], "diagonal");
+    assert_eq!(summary["uncertainty"], "covariance");
     assert_eq!(summary["observations"]["nearest"], 8);
     // Most points lie where no stroke is: reported, and held at their start.
     let unobservable = summary["unobservable"].as_array().unwrap();
@@ -358,4 +363,43 @@ fn two_thousand_control_points_fit_sparse_and_say_which_nothing_sees() {
         })
         .count();
     assert!(held > 0);
+}
+
+#[test]
+fn a_sparse_fit_held_together_by_its_prior_reports_its_covariance() {
+    // 600 points, rotations only (1 800 parameters: the sparse path), neighbours tied by
+    // the smoothness prior, so the normal matrix of the seen parameters is regular and its
+    // sparse factor gives the covariance. The sine's roll about its vein normal is seen by
+    // nothing but the prior, which ties every roll to the others: one direction in all,
+    // found by its variance's inflation and reported, not given a standard deviation.
+    let n = 600;
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        &lattice_controls(n, 0.05),
+        r#"{"fit": ["rotation"], "annotations": {"max_strokes": 40},
+            "solver": {"nearest": 8, "max_iterations": 3, "global_start": false,
+                       "smoothness_weight": 1, "photometric_weight": 0}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (fitted, summary) = fit(&data, &dir.path().join("fit"));
+    assert_finite(&fitted);
+    assert_eq!(
+        summary["uncertainty"], "covariance",
+        "{}",
+        summary["uncertainty"]
+    );
+    let unobservable = summary["unobservable"].as_array().unwrap();
+    let rolls = unobservable
+        .iter()
+        .filter(|u| u["field"] == "rotation" && u["component"] == 0)
+        .count();
+    assert_eq!(rolls, n as usize, "{}", unobservable.len());
+    for p in &fitted.control_points {
+        let sigma = p.uncertainty.as_ref().unwrap().rotation.unwrap();
+        assert!(sigma[0].is_none());
+        let ry = sigma[1].unwrap();
+        assert!(ry > 0.0 && ry < 90.0, "{ry}");
+    }
 }

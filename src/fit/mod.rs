@@ -44,6 +44,7 @@ use dataset::Dataset;
 use lm::{LevenbergMarquardt, Termination, minimise};
 use observations::{Dropped, Observations, SamplingSettings};
 use problem::{GeometricProblem, Layout, ResidualSettings};
+use sparse::BlockSparse;
 
 /// The summary.json format version.
 pub const SUMMARY_VERSION: u32 = 1;
@@ -131,8 +132,9 @@ pub struct FitSummary {
     /// Parameters not determined by the observations.
     pub unobservable: Vec<Unobservable>,
     /// How uncertainties were found: `"covariance"` (the pseudo-inverse of the normal
-    /// matrix) or, above 1 500 geometric parameters, `"diagonal"` (σ/√(JᵀJ)_ii, which
-    /// ignores correlations and so understates them).
+    /// matrix, or above 1 500 geometric parameters the inverse of its sparse factor on the
+    /// observable parameters) or, should that sparse factorisation fail, `"diagonal"`
+    /// (σ/√(JᵀJ)_ii, which ignores correlations and so understates them).
     pub uncertainty: &'static str,
     /// RMS of the colour residuals, linear units (`null` without a colour stage).
     pub colour_rms: Option<f64>,
@@ -376,33 +378,70 @@ fn observability(h: &DMatrix<f64>, m: usize, cost: f64) -> (Vec<bool>, Vec<Optio
     (observable, deviation)
 }
 
-/// For problems too large to decompose: a parameter is unobservable when its diagonal of
-/// `JᵀJ` is below [`lm::HOLD_BELOW`] of the largest, and its standard deviation is
-/// `σ / √(JᵀJ)_ii`, which ignores correlations (a lower bound).
-fn diagonal_observability(h: &lm::Curvature, m: usize, cost: f64) -> (Vec<bool>, Vec<Option<f64>>) {
-    let p = match h {
-        lm::Curvature::Dense(h) => h.ncols(),
-        lm::Curvature::Sparse(h) => h.len(),
-    };
-    let largest = (0..p).map(|i| h.diagonal(i)).fold(0.0, f64::max);
+/// Variance inflation `(JᵀJ)_ii (JᵀJ)⁻¹_ii` above which a parameter lies in a direction the
+/// observations do not see (the sparse counterpart of the dense test's eigenvalues below
+/// 1e-9 of the largest): a roll held only by the smoothness prior to its neighbours', say.
+const UNSEEN_INFLATION: f64 = 1e9;
+
+/// The covariance is taken of `JᵀJ + SINGULAR_SHIFT · diag(JᵀJ)`: a shift far below any
+/// parameter's own information, which makes a singular matrix regular (its unseen
+/// directions then inflate their variances by about 1/SINGULAR_SHIFT ≫
+/// [`UNSEEN_INFLATION`]) and leaves the rest as it was.
+const SINGULAR_SHIFT: f64 = 1e-13;
+
+/// For problems whose normal matrix is block-sparse: a parameter is unobservable when its
+/// diagonal of `JᵀJ` is below [`lm::HOLD_BELOW`] of the largest, and the covariance of the
+/// rest is `σ² (JᵀJ)⁻¹` on them, its diagonal from the sparse factor (`"covariance"`); a
+/// parameter whose variance that inflates past [`UNSEEN_INFLATION`] is unobservable too.
+/// Should the factorisation fail even with [`SINGULAR_SHIFT`], the standard deviation is
+/// `σ / √(JᵀJ)_ii`, which ignores correlations and so understates them (`"diagonal"`).
+fn sparse_observability(
+    h: &BlockSparse,
+    m: usize,
+    cost: f64,
+) -> (Vec<bool>, Vec<Option<f64>>, &'static str) {
+    let p = h.len();
+    let diagonal = h.diagonal();
+    let largest = diagonal.iter().copied().fold(0.0, f64::max);
     let sigma2 = 2.0 * cost / (m as f64 - p as f64).max(1.0);
-    let observable: Vec<bool> = (0..p)
-        .map(|i| h.diagonal(i) > lm::HOLD_BELOW * largest)
+    let mut observable: Vec<bool> = diagonal
+        .iter()
+        .map(|&d| d > lm::HOLD_BELOW * largest)
         .collect();
+    let held: Vec<bool> = observable.iter().map(|o| !o).collect();
+    let shift: Vec<f64> = diagonal.iter().map(|d| SINGULAR_SHIFT * d).collect();
+    let (variances, method) = match h.inverse_diagonal(&shift, &held) {
+        Some(inverse) => {
+            for (i, o) in observable.iter_mut().enumerate() {
+                *o = *o && inverse[i] * diagonal[i] <= UNSEEN_INFLATION;
+            }
+            (inverse, "covariance")
+        }
+        None => (diagonal.iter().map(|d| 1.0 / d).collect(), "diagonal"),
+    };
     let deviation = (0..p)
-        .map(|i| observable[i].then(|| (sigma2 / h.diagonal(i)).sqrt()))
+        .map(|i| observable[i].then(|| (sigma2 * variances[i]).sqrt()))
         .collect();
-    (observable, deviation)
+    (observable, deviation, method)
 }
 
-/// [`observability`] of a problem at `x`, from its normal equations there.
-fn observability_at(problem: &GeometricProblem, x: &DVector<f64>) -> (Vec<bool>, Vec<Option<f64>>) {
+/// [`observability`] of a problem at `x`, from its normal equations there, and how the
+/// uncertainties were found (`"covariance"` or `"diagonal"`, see [`sparse_observability`]).
+fn observability_at(
+    problem: &GeometricProblem,
+    x: &DVector<f64>,
+) -> (Vec<bool>, Vec<Option<f64>>, &'static str) {
     match lm::NormalEquations::linearise(problem, x) {
         Ok(lin) => match &lin.hessian {
-            lm::Curvature::Dense(h) => observability(h, problem.residual_count(x), lin.cost),
-            product => diagonal_observability(product, problem.residual_count(x), lin.cost),
+            lm::Curvature::Dense(h) => {
+                let (observable, deviation) = observability(h, problem.residual_count(x), lin.cost);
+                (observable, deviation, "covariance")
+            }
+            lm::Curvature::Sparse(h) => {
+                sparse_observability(h, problem.residual_count(x), lin.cost)
+            }
         },
-        Err(_) => (vec![false; x.len()], vec![None; x.len()]),
+        Err(_) => (vec![false; x.len()], vec![None; x.len()], "covariance"),
     }
 }
 
@@ -1207,6 +1246,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     };
 
     // Observability and uncertainty of the geometric parameters at the solution.
+    let mut uncertainty_method = "covariance";
     let mut unobservable = Vec::new();
     let mut uncertainties: Vec<Uncertainty> = vec![Uncertainty::default(); points];
     if !last_problem_fields.is_empty() {
@@ -1216,7 +1256,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             .unwrap_or_default();
         let problem = final_problem(&set, palette);
         let x = problem.start.clone();
-        let (observable, deviation) = observability_at(&problem, &x);
+        let (observable, deviation, method) = observability_at(&problem, &x);
+        uncertainty_method = method;
         let layout = &problem.layout;
         for (jp, u) in uncertainties.iter_mut().enumerate() {
             let point = &set.control_points[jp];
@@ -1264,7 +1305,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 final_problem(truth, (linear_palette(truth, 1), linear_palette(truth, 2)));
             let x_true = problem.start.clone();
             let x_fit = problem.layout.pack(&set);
-            let (observable, bound) = observability_at(&problem, &x_true);
+            let (observable, bound, _) = observability_at(&problem, &x_true);
             let layout = &problem.layout;
             let mut errors = Vec::new();
             for i in 0..layout.len() {
@@ -1415,13 +1456,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             },
         },
         unobservable,
-        uncertainty: if Layout::for_texture(&last_problem_fields, points, kind).len()
-            > problem::DENSE_PARAMETERS
-        {
-            "diagonal"
-        } else {
-            "covariance"
-        },
+        uncertainty: uncertainty_method,
         colour_rms,
         against_truth,
         photos,

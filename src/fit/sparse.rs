@@ -11,6 +11,7 @@
 use std::collections::HashSet;
 
 use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::Llt;
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{MatMut, Side};
 use rayon::prelude::*;
@@ -257,10 +258,53 @@ impl BlockSparse {
     /// If `shift`, `held` or `b` is not `self.len()` long.
     pub fn solve_shifted(&self, shift: &[f64], held: &[bool], b: &[f64]) -> Option<Vec<f64>> {
         let n = self.len();
-        assert!(
-            shift.len() == n && held.len() == n && b.len() == n,
-            "lengths"
-        );
+        assert_eq!(b.len(), n, "right-hand side length");
+        let llt = self.factor(shift, held)?;
+        let mut x: Vec<f64> = b
+            .iter()
+            .zip(held)
+            .map(|(&v, &h)| if h { 0.0 } else { v })
+            .collect();
+        llt.solve_in_place(MatMut::from_column_major_slice_mut(&mut x, n, 1));
+        x.iter().all(|v| v.is_finite()).then_some(x)
+    }
+
+    /// The diagonal of the inverse of `self + diag(shift)` with the `held` parameters left
+    /// out (0 for them): the variances of a covariance `self⁻¹`, correlations included.
+    /// `None` when the rest is not positive definite.
+    ///
+    /// # Panics
+    /// If `shift` or `held` is not `self.len()` long.
+    pub fn inverse_diagonal(&self, shift: &[f64], held: &[bool]) -> Option<Vec<f64>> {
+        /// Unit vectors solved for at once.
+        const BATCH: usize = 64;
+        let n = self.len();
+        let llt = self.factor(shift, held)?;
+        let free: Vec<usize> = (0..n).filter(|&i| !held[i]).collect();
+        let mut diagonal = vec![0.0; n];
+        let mut columns = vec![0.0; n * BATCH];
+        for batch in free.chunks(BATCH) {
+            columns.fill(0.0);
+            for (k, &i) in batch.iter().enumerate() {
+                columns[k * n + i] = 1.0;
+            }
+            let rhs = &mut columns[..n * batch.len()];
+            llt.solve_in_place(MatMut::from_column_major_slice_mut(rhs, n, batch.len()));
+            for (k, &i) in batch.iter().enumerate() {
+                diagonal[i] = rhs[k * n + i];
+            }
+        }
+        diagonal
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0)
+            .then_some(diagonal)
+    }
+
+    /// The sparse Cholesky factor of `self + diag(shift)`, `held` rows and columns replaced
+    /// by the identity's.
+    fn factor(&self, shift: &[f64], held: &[bool]) -> Option<Llt<usize, f64>> {
+        let n = self.len();
+        assert!(shift.len() == n && held.len() == n, "lengths");
         let (size, s2) = (self.size, self.size * self.size);
         let mut entries = Vec::with_capacity(self.values.len() / 2 + n);
         for i in 0..self.starts.len() - 1 {
@@ -294,14 +338,7 @@ impl BlockSparse {
             }
         }
         let matrix = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries).ok()?;
-        let llt = matrix.sp_cholesky(Side::Lower).ok()?;
-        let mut x: Vec<f64> = b
-            .iter()
-            .zip(held)
-            .map(|(&v, &h)| if h { 0.0 } else { v })
-            .collect();
-        llt.solve_in_place(MatMut::from_column_major_slice_mut(&mut x, n, 1));
-        x.iter().all(|v| v.is_finite()).then_some(x)
+        matrix.sp_cholesky(Side::Lower).ok()
     }
 
     /// `self · v`, block row by block row (in parallel; each row summed in a fixed order).
@@ -353,13 +390,17 @@ mod tests {
                 .iter()
                 .flat_map(|&p| (0..size).map(move |k| p * size + k))
                 .collect();
-            let rows = n + 1;
+            let rows = 3 * (n + 1);
             let mut jacobian = Vec::new();
             for _ in 0..rows {
                 let mut dense = vec![0.0; points * size];
                 for &c in &columns {
                     // Some exact zeros, which the sum skips.
-                    let value = if c % 4 == 1 { 0.0 } else { next() };
+                    let value = if (c + dense_rows.len()) % 5 == 1 {
+                        0.0
+                    } else {
+                        next()
+                    };
                     jacobian.push(value);
                     dense[c] = value;
                 }
@@ -451,6 +492,26 @@ mod tests {
         assert_eq!((x[2], x[13]), (0.0, 0.0));
         // Without the shift, the unseen point makes it singular: refused, not NaN.
         assert!(sparse.solve_shifted(&[0.0; 24], &[false; 24], &b).is_none());
+        // The inverse's diagonal with the unseen point and two more held, against the
+        // dense inverse of the rest.
+        let mut held = vec![false; 24];
+        for i in [2, 13, 21, 22, 23] {
+            held[i] = true;
+        }
+        let free: Vec<usize> = (0..24).filter(|&i| !held[i]).collect();
+        let sub = DMatrix::from_fn(free.len(), free.len(), |a, b| h[(free[a], free[b])]);
+        let inverse = sub.cholesky().unwrap().inverse();
+        let diagonal = sparse.inverse_diagonal(&[0.0; 24], &held).unwrap();
+        for (a, &i) in free.iter().enumerate() {
+            let d = inverse[(a, a)];
+            assert!(
+                (diagonal[i] - d).abs() < 1e-9 * d,
+                "{i}: {} {d}",
+                diagonal[i]
+            );
+        }
+        assert!(held.iter().zip(&diagonal).all(|(&h, &d)| !h || d == 0.0));
+        assert!(sparse.inverse_diagonal(&[0.0; 24], &[false; 24]).is_none());
     }
 
     #[test]
