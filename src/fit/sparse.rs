@@ -371,6 +371,14 @@ mod tests {
     /// A group's columns and Jacobian, owned.
     type OwnedGroup = (Vec<usize>, Vec<f64>);
 
+    /// Borrowed views of owned groups.
+    fn views(groups: &[OwnedGroup]) -> Vec<RowGroup<'_>> {
+        groups
+            .iter()
+            .map(|(c, v)| (c.as_slice(), v.as_slice()))
+            .collect()
+    }
+
     /// Groups of rows over overlapping points, some sharing their point sets, with the dense
     /// Jacobian they make together.
     fn groups() -> (Vec<OwnedGroup>, DMatrix<f64>) {
@@ -427,10 +435,7 @@ mod tests {
     #[test]
     fn the_normal_matrix_and_its_product_match_the_dense_ones() {
         let (groups, j) = groups();
-        let views: Vec<RowGroup> = groups
-            .iter()
-            .map(|(c, v)| (c.as_slice(), v.as_slice()))
-            .collect();
+        let views = views(&groups);
         let sparse = BlockSparse::normal_matrix(&views, 7, 3);
         let h = j.transpose() * &j;
         assert_eq!(sparse.len(), 21);
@@ -458,10 +463,7 @@ mod tests {
     #[test]
     fn damped_steps_match_the_dense_solve_and_hold_what_they_are_told() {
         let (groups, j) = groups();
-        let views: Vec<RowGroup> = groups
-            .iter()
-            .map(|(c, v)| (c.as_slice(), v.as_slice()))
-            .collect();
+        let views = views(&groups);
         // Point 7 (parameters 21..24) is seen by nothing: the shift alone holds it.
         let sparse = BlockSparse::normal_matrix(&views, 8, 3);
         let mut h = DMatrix::zeros(24, 24);
@@ -517,10 +519,7 @@ mod tests {
     #[test]
     fn the_sum_does_not_depend_on_the_threads() {
         let (groups, _) = groups();
-        let views: Vec<RowGroup> = groups
-            .iter()
-            .map(|(c, v)| (c.as_slice(), v.as_slice()))
-            .collect();
+        let views = views(&groups);
         let many = BlockSparse::normal_matrix(&views, 7, 3);
         let one = rayon::ThreadPoolBuilder::new()
             .num_threads(1)
