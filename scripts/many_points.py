@@ -2,16 +2,19 @@
 """Many control points: a round trip with N sine control points on a unit sphere.
 
 The truth's rotations vary smoothly over the sphere (rz = 60 x + 40 y degrees,
-ry = 30 z); 12 cameras of 1280 x 960 look at it from all round. `tcf simulate` makes the
+ry = 30 z), order 2 and radius half the points' spacing (so the 16 nearest leave out about
+3 % of the weight); 12 cameras of 1280 x 960 look at it from all round. `tcf simulate` makes the
 dataset; the start is the truth with every rotation angle moved by a uniform error of up
 to +-10 degrees (seeded), as a user refining a rough set would have it. Each variant then
 runs `tcf fit` (rotations only, the K nearest control points, no global start) and is
 compared with the truth by the median vein-axis error. Usage:
 
-    scripts/many_points.py [--points 1000] [--nearest 16] [--variants none,1] [--work target/many]
+    scripts/many_points.py [--points 1000] [--nearest 16] [--strokes 200] [--variants none,1]
+                           [--work target/many]
 
-where each variant is a smoothness_weight ("none" for 0). Takes 8-20 minutes per variant
-at 1000 points on two cores. Standard library only, besides the release build of tcf.
+where each variant is a smoothness_weight ("none" for 0) and --strokes the most strokes
+per photograph. Takes 13-16 minutes per variant at 1000 points on two cores (the pixel
+stage is most of it). Standard library only, besides the release build of tcf.
 """
 import argparse
 import json
