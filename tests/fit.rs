@@ -121,7 +121,8 @@ fn the_jacobian_matches_central_differences() {
                 // Relative to the column, or absolute where it is (next to) zero: with the
                 // attributes held, the scale along the vein normal no longer turns ∇φ, and
                 // differences of 1e-6 only see rounding there (1e-10).
-                let col = j.column(k).amax().max(1e-4);
+                let floor = if exact { 1e-9 } else { 1e-4 };
+                let col = j.column(k).amax().max(floor);
                 worst = worst.max((fd - j[(i, k)]).abs() / col);
             }
         }

@@ -37,6 +37,8 @@ pub trait NormalEquations {
 pub struct Linearisation {
     /// Cost.
     pub cost: f64,
+    /// Residuals in all.
+    pub residuals: usize,
     /// `Jᵀ r`.
     pub gradient: DVector<f64>,
     /// `Jᵀ J`.
@@ -374,6 +376,7 @@ mod tests {
             let jt = j.transpose();
             Ok(Linearisation {
                 cost: 0.5 * r.norm_squared(),
+                residuals: r.len(),
                 gradient: &jt * &r,
                 hessian: Curvature::Dense(&jt * &j),
             })
@@ -403,6 +406,7 @@ mod tests {
                 .collect();
             Ok(Linearisation {
                 cost: 0.5 * r.norm_squared(),
+                residuals: r.len(),
                 gradient: j.transpose() * &r,
                 hessian: Curvature::Sparse(BlockSparse::normal_matrix(&groups, n / size, size)),
             })

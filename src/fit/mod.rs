@@ -434,12 +434,10 @@ fn observability_at(
     match lm::NormalEquations::linearise(problem, x) {
         Ok(lin) => match &lin.hessian {
             lm::Curvature::Dense(h) => {
-                let (observable, deviation) = observability(h, problem.residual_count(x), lin.cost);
+                let (observable, deviation) = observability(h, lin.residuals, lin.cost);
                 (observable, deviation, "covariance")
             }
-            lm::Curvature::Sparse(h) => {
-                sparse_observability(h, problem.residual_count(x), lin.cost)
-            }
+            lm::Curvature::Sparse(h) => sparse_observability(h, lin.residuals, lin.cost),
         },
         Err(_) => (vec![false; x.len()], vec![None; x.len()], "covariance"),
     }

@@ -972,6 +972,7 @@ impl NormalEquations for GeometricProblem<'_> {
         let blocks = self.rows(x, true);
         let p = self.layout.len();
         let cost: f64 = blocks.iter().map(|b| b.cost).sum();
+        let residuals = blocks.iter().map(|b| b.residuals.len()).sum();
         let gradient = ordered_sum(&blocks, p, |g, b| {
             let width = b.columns.len();
             for (k, r) in b.residuals.iter().enumerate() {
@@ -992,6 +993,7 @@ impl NormalEquations for GeometricProblem<'_> {
             let matrix = BlockSparse::normal_matrix(&groups, p / size, size);
             return Ok(Linearisation {
                 cost,
+                residuals,
                 gradient: DVector::from_vec(gradient),
                 hessian: Curvature::Sparse(matrix),
             });
@@ -1016,6 +1018,7 @@ impl NormalEquations for GeometricProblem<'_> {
         });
         Ok(Linearisation {
             cost,
+            residuals,
             gradient: DVector::from_vec(gradient),
             hessian: Curvature::Dense(DMatrix::from_vec(p, p, hessian)),
         })

@@ -216,21 +216,9 @@ impl BlockSparse {
     }
 
     /// Blocks stored (of points² possible).
-    pub fn stored_blocks(&self) -> usize {
+    #[cfg(test)]
+    fn stored_blocks(&self) -> usize {
         self.neighbours.len()
-    }
-
-    /// The diagonal blocks, `size × size` row-major each, point after point (zero for a
-    /// point no group sees).
-    pub fn diagonal_blocks(&self) -> Vec<f64> {
-        let s2 = self.size * self.size;
-        let mut blocks = vec![0.0; self.len() * self.size];
-        for i in 0..self.starts.len() - 1 {
-            if let Some(k) = self.slot(i as u32, i as u32) {
-                blocks[i * s2..(i + 1) * s2].copy_from_slice(&self.values[k * s2..(k + 1) * s2]);
-            }
-        }
-        blocks
     }
 
     /// Diagonal entry `i` (0 for a point no group sees).
@@ -243,10 +231,7 @@ impl BlockSparse {
 
     /// The diagonal.
     pub fn diagonal(&self) -> Vec<f64> {
-        let blocks = self.diagonal_blocks();
-        (0..self.len())
-            .map(|i| blocks[i * self.size + i % self.size])
-            .collect()
+        (0..self.len()).map(|i| self.diagonal_entry(i)).collect()
     }
 
     /// Solves `(self + diag(shift)) x = b` by a sparse Cholesky factorisation (faer's, with
@@ -450,12 +435,13 @@ mod tests {
         for (i, d) in sparse.diagonal().iter().enumerate() {
             assert!((d - h[(i, i)]).abs() < 1e-12);
         }
-        let blocks = sparse.diagonal_blocks();
-        for p in 0..7 {
-            for a in 0..3 {
-                for b in 0..3 {
-                    assert!((blocks[p * 9 + a * 3 + b] - h[(p * 3 + a, p * 3 + b)]).abs() < 1e-12);
-                }
+        // Every entry, diagonal blocks included: the product with each unit vector is a
+        // column of the matrix.
+        for c in 0..21 {
+            let mut e = vec![0.0; 21];
+            e[c] = 1.0;
+            for (r, value) in sparse.apply(&e).iter().enumerate() {
+                assert!((value - h[(r, c)]).abs() < 1e-12, "({r}, {c})");
             }
         }
     }
