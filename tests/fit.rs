@@ -182,6 +182,56 @@ fn the_jacobian_matches_central_differences() {
 }
 
 #[test]
+fn the_cost_around_a_control_point_moves_as_the_whole_cost_does() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (truth, obs) = truth_and_samples(&data);
+    let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
+    let mut problem = sine_problem(&obs, layout, truth.clone(), true, Some(Levels::Free));
+    problem.settings.smoothness_weight = 1.0;
+    problem.neighbours = vec![(0, 1), (1, 2)];
+    let cost = |p: &GeometricProblem, x: &nalgebra::DVector<f64>| {
+        tcf::fit::lm::NormalEquations::cost(p, x).unwrap()
+    };
+    let x0 = problem.layout.pack(&truth);
+    let whole = cost(&problem, &x0);
+    // Every stroke: the same cost.
+    let all: Vec<usize> = (0..obs.strokes.len()).collect();
+    let every = obs.subset(&all);
+    assert_eq!(cost(&problem.around(&every, 1), &x0), whole);
+    for threshold in [0.0, 0.3] {
+        let around = obs.strokes_around(threshold);
+        for (j, strokes) in around.iter().enumerate() {
+            let local_obs = obs.subset(strokes);
+            let local = problem.around(&local_obs, j);
+            let mut x1 = x0.clone();
+            x1[j * 6 + 1] += 0.2;
+            x1[j * 6 + 3] += 0.1;
+            let change = cost(&problem, &x1) - whole;
+            let local_change = cost(&local, &x1) - cost(&local, &x0);
+            assert!(change.abs() > 1e-3 * whole, "{change}");
+            if threshold == 0.0 {
+                // Exact weights reach every stroke.
+                assert_eq!(strokes.len(), obs.strokes.len());
+                assert!(
+                    (change - local_change).abs() <= 1e-12 * whole,
+                    "{change} {local_change}"
+                );
+            } else {
+                // Strokes below 0.3 left out: fewer, and most of the change.
+                assert!(strokes.len() < obs.strokes.len(), "{j}: {}", strokes.len());
+                assert!(
+                    (change - local_change).abs() < 0.2 * change.abs(),
+                    "{j}: {change} {local_change}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn residuals_vanish_at_the_truth_on_noise_free_data() {
     let dir = tempfile::tempdir().unwrap();
     sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0}}"#);

@@ -403,3 +403,49 @@ fn a_sparse_fit_held_together_by_its_prior_reports_its_covariance() {
         assert!(ry > 0.0 && ry < 90.0, "{ry}");
     }
 }
+
+#[test]
+fn a_start_in_a_wrong_minimum_of_the_directions_is_left_for_the_robust_axes() {
+    // The bundled turbulent drum photographed at half resolution (320 × 240): on this draw
+    // the scatter of the stroke tangents starts two of the four points 50°–80° off and
+    // the directions' solve from there ends in a minimum 45° from the truth. The robust
+    // axes (each point's best of a lattice of axes under the Cauchy loss) start it where
+    // the solve reaches the truth's minimum, at under half the cost.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    std::fs::create_dir(&scene).unwrap();
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/scenes/drum-marble");
+    for entry in std::fs::read_dir(&bundled).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), scene.join(entry.file_name())).unwrap();
+    }
+    std::fs::write(
+        scene.join("cameras.txt"),
+        "1 SIMPLE_RADIAL 320 240 310.0 160.0 120.0 -0.04\n",
+    )
+    .unwrap();
+    let data = dir.path().join("data");
+    let o = Command::new(TCF)
+        .args(["simulate", "--seed", "3", "-o"])
+        .arg(&data)
+        .arg(&scene)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (fitted, summary) = fit(&data, &dir.path().join("fit"));
+    assert_finite(&fitted);
+    let stages: Vec<&str> = summary["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert!(
+        stages.contains(&"directions (0 octaves) (not kept)")
+            && stages.contains(&"directions (0 octaves) from the robust axes"),
+        "{stages:?}"
+    );
+    let truth = ControlSet::read(&data.join("truth.json")).unwrap();
+    let error = median_axis_error(&truth, &fitted);
+    assert!(error < 6.0, "median axis error {error}°");
+}

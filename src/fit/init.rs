@@ -17,8 +17,11 @@
 //! The rotation is set from N with the roll about N (unseen by a plain sine) kept at the
 //! start's value. A control point with too few observations keeps its start.
 
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DVec2, DVec3};
 use nalgebra::Matrix3;
+use rayon::prelude::*;
+
+use crate::project::Loss;
 
 use crate::tcf::ControlSet;
 use crate::tcf::texture_space::rotation;
@@ -54,6 +57,108 @@ fn least_direction(scatter: DMat3, surface: DVec3, tilted_away: bool) -> DVec3 {
     DVec3::new(v[0], v[1], v[2]).normalize()
 }
 
+/// The point a sample is nearest to (by weight, coincident points as one: `leader[j]` is
+/// the first point at j's position), if it weighs at least [`NORMAL_MIN_WEIGHT`] there,
+/// and w⁴.
+fn dominant(row: super::weights::Row, leader: &[usize]) -> Option<(usize, f64)> {
+    let (points, weights, _) = row;
+    let mut groups: Vec<(usize, f64)> = Vec::with_capacity(points.len());
+    for (&j, w) in points.iter().zip(weights) {
+        let l = leader[j as usize];
+        match groups.iter_mut().find(|g| g.0 == l) {
+            Some(g) => g.1 += w,
+            None => groups.push((l, *w)),
+        }
+    }
+    let (j, w) = groups.into_iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    (w >= NORMAL_MIN_WEIGHT).then(|| (j, w.powi(4)))
+}
+
+/// Vein-normal axes tried per control point by [`robust_normals`]: a lattice over the
+/// hemisphere, neighbours about 6° apart.
+const ROBUST_AXES: usize = 1000;
+
+/// `count` unit axes spread evenly over the hemisphere `x ≥ 0` (a Fibonacci lattice).
+fn hemisphere_axes(count: usize) -> Vec<DVec3> {
+    (0..count)
+        .map(|g| {
+            let z = 1.0 - (g as f64 + 0.5) / count as f64 * 2.0;
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let a = g as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+            let axis = DVec3::new(r * a.cos(), r * a.sin(), z);
+            if axis.x < 0.0 { -axis } else { axis }
+        })
+        .collect()
+}
+
+/// Per control point, the vein-normal axis N that best explains the stroke directions
+/// near it on its own, by the fit's robust loss: of [`ROBUST_AXES`] axes, the one with the
+/// least `Σ w⁴ ρ(|u(N) − u_s|² / scale²)` over the direction samples the point dominates,
+/// `u` the doubled-angle unit vector of the image direction of `n × N` and of the stroke.
+/// The scatter's eigenvector is the least-squares answer to the same question, which a
+/// tenth of wrong strokes or the wiggles of turbulence can turn far. `None` where fewer
+/// than three samples are near. Signed like the start's axis.
+pub fn robust_normals(
+    set: &ControlSet,
+    observations: &Observations,
+    leader: &[usize],
+    loss: Loss,
+    scale: f64,
+) -> Vec<Option<DVec3>> {
+    let n = observations.control_points;
+    // Per point: the samples' image rows `n × pixel row` (the image direction of n × N is
+    // (a_x·N, a_y·N)), the stroke's doubled direction, w⁴.
+    let mut near: Vec<Vec<([DVec3; 2], DVec2, f64)>> = vec![Vec::new(); n];
+    for (i, s) in observations.directions.iter().enumerate() {
+        let Some((j, w)) = dominant(observations.direction_weights.row(i), leader) else {
+            continue;
+        };
+        let rows = [
+            s.pixel_rows[0].cross(s.normal),
+            s.pixel_rows[1].cross(s.normal),
+        ];
+        let t = s.tangent;
+        near[j].push((rows, DVec2::new(t.x * t.x - t.y * t.y, 2.0 * t.x * t.y), w));
+    }
+    let axes = hemisphere_axes(ROBUST_AXES);
+    let scale2 = scale * scale;
+    near.par_iter()
+        .enumerate()
+        .map(|(j, samples)| {
+            if samples.len() < 3 {
+                return None;
+            }
+            let cost = |axis: DVec3| -> f64 {
+                samples
+                    .iter()
+                    .map(|(rows, target, w)| {
+                        let m = DVec2::new(rows[0].dot(axis), rows[1].dot(axis));
+                        let q = m.length_squared();
+                        // An axis that puts the veins in the surface here explains nothing:
+                        // as wrong as a stroke can be (doubled angles differ by at most 2).
+                        let r2 = if q > 1e-300 {
+                            let u = DVec2::new(m.x * m.x - m.y * m.y, 2.0 * m.x * m.y) / q;
+                            (u - *target).length_squared()
+                        } else {
+                            4.0
+                        };
+                        w * loss.rho(r2 / scale2).0
+                    })
+                    .sum()
+            };
+            let best = axes
+                .iter()
+                .map(|&a| (cost(a), a))
+                .min_by(|a, b| a.0.total_cmp(&b.0))?
+                .1;
+            let start = rotation(DVec3::from_array(
+                set.control_points[j].rotation.map(f64::to_radians),
+            )) * DVec3::X;
+            Some(if best.dot(start) < 0.0 { -best } else { best })
+        })
+        .collect()
+}
+
 /// The scatter matrix `Σ w v vᵀ`.
 fn outer(v: DVec3, w: f64) -> DMat3 {
     DMat3::from_cols(v * (v.x * w), v * (v.y * w), v * (v.z * w))
@@ -73,21 +178,7 @@ pub fn initialise_normals(
     leader: &[usize],
 ) -> Vec<Vec<DVec3>> {
     let n = observations.control_points;
-    // The point a sample is nearest to (by weight, coincident points as one: `leader[j]`
-    // is the first point at j's position), if it weighs enough, and w⁴.
-    let nearest = |row: super::weights::Row| -> Option<(usize, f64)> {
-        let (points, weights, _) = row;
-        let mut groups: Vec<(usize, f64)> = Vec::with_capacity(points.len());
-        for (&j, w) in points.iter().zip(weights) {
-            let l = leader[j as usize];
-            match groups.iter_mut().find(|g| g.0 == l) {
-                Some(g) => g.1 += w,
-                None => groups.push((l, *w)),
-            }
-        }
-        let (j, w) = groups.into_iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
-        (w >= NORMAL_MIN_WEIGHT).then(|| (j, w.powi(4)))
-    };
+    let nearest = |row| dominant(row, leader);
     let mut tangents = vec![DMat3::ZERO; n];
     let mut strokes = vec![DMat3::ZERO; n];
     let mut surfaces = vec![DVec3::ZERO; n];

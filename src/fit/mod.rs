@@ -539,50 +539,63 @@ impl<T: lm::NormalEquations + ?Sized> lm::NormalEquations for &T {
 /// `ry → (−1)^k ry` keeps the vein normal's axis and flips its sign for odd k.
 const TURNS: [i32; 9] = [0, 1, -1, 2, -2, 3, -3, 4, -4];
 
-/// The global start knows each vein normal up to its sign and whole turns, and angles are
-/// interpolated as numbers (the paper's Fig. 7), so a neighbour off by half a turn twists
-/// the veins between them. For each control point in turn (two sweeps), keep the choice
-/// of [`TURNS`] with the lowest cost of the direction and level residuals.
+/// Share of the directions' cost the fit from the robust axes must save to be kept.
+const SECOND_START_GAIN: f64 = 0.05;
+
+/// Weight a stroke needs on a control point (at one of its samples) for the point's
+/// searches to count its residuals.
+const AROUND_WEIGHT: f64 = 0.01;
+
+/// Direction samples a control point's strokes need for its searches.
+const MIN_SEARCH_SAMPLES: usize = 3;
+
+/// The global start knows each vein normal only roughly, and up to its sign and whole
+/// turns, and angles are interpolated as numbers (the paper's Fig. 7), so a neighbour off
+/// by half a turn twists the veins between them. For each control point in turn (two
+/// sweeps), on the cost of the direction and level residuals of the strokes around it
+/// (the same change of cost as the whole problem's, at the price of those strokes): first
+/// the best of the start's `candidates` (each at the winding nearest the point's), then
+/// the best of its [`TURNS`]. A point whose strokes have samples is marked in `seen`.
 fn resolve_turns(
     problem: &GeometricProblem,
-    seen: &[bool],
+    seen: &mut [bool],
     candidates: &[Vec<glam::DVec3>],
 ) -> DVector<f64> {
     let mut x = problem.start.clone();
     let per_point = problem.layout.per_point();
-    let cost = |x: &DVector<f64>| lm::NormalEquations::cost(problem, x).unwrap_or(f64::INFINITY);
-    let mut best = cost(&x);
+    let around = problem.observations.strokes_around(AROUND_WEIGHT);
     for _sweep in 0..2 {
-        for j in (0..problem.layout.points).filter(|&j| seen[j]) {
-            let (ry0, rz0) = (x[j * per_point + 1], x[j * per_point + 2]);
-            // The current angles (from the first candidate normal), each other candidate
-            // as angles near them, then their half-turns.
-            let mut bases = vec![(ry0, rz0)];
-            for normal in candidates.get(j).into_iter().flatten().skip(1) {
-                let (ry, rz) = init::normal_angles(*normal);
-                let turns = ((rz0 - rz) / std::f64::consts::TAU).round();
-                bases.push((ry, rz + turns * std::f64::consts::TAU));
+        for (j, strokes) in around.iter().enumerate() {
+            let observations = problem.observations.subset(strokes);
+            if observations.directions.len() < MIN_SEARCH_SAMPLES {
+                continue;
             }
-            let mut choice = (ry0, rz0);
-            for (b, &(ry, rz)) in bases.iter().enumerate() {
-                for k in TURNS {
-                    if b == 0 && k == 0 {
-                        continue;
-                    }
-                    let mut candidate = x.clone();
-                    candidate[j * per_point + 1] = if k % 2 == 0 { ry } else { -ry };
-                    candidate[j * per_point + 2] = rz + f64::from(k) * std::f64::consts::PI;
-                    let c = cost(&candidate);
-                    // Only a clear improvement turns a point further (candidates come in
-                    // order of size); rounding never moves an unseen one.
-                    if c < best - TURN_GAIN * best.abs() {
-                        best = c;
-                        choice = (candidate[j * per_point + 1], candidate[j * per_point + 2]);
-                    }
+            seen[j] = true;
+            let local = problem.around(&observations, j);
+            let cost =
+                |x: &DVector<f64>| lm::NormalEquations::cost(&local, x).unwrap_or(f64::INFINITY);
+            let (ry, rz) = (j * per_point + 1, j * per_point + 2);
+            let mut best = cost(&x);
+            // Only a clear improvement moves a point (the current choice first).
+            let mut try_angles = |x: &mut DVector<f64>, angles: (f64, f64)| {
+                let mut candidate = x.clone();
+                (candidate[ry], candidate[rz]) = angles;
+                let c = cost(&candidate);
+                if c < best - TURN_GAIN * best.abs() {
+                    best = c;
+                    *x = candidate;
                 }
+            };
+            for &axis in candidates.get(j).into_iter().flatten().skip(1) {
+                let (a, b) = init::normal_angles(axis);
+                let turns = ((x[rz] - b) / std::f64::consts::TAU).round();
+                try_angles(&mut x, (a, b + turns * std::f64::consts::TAU));
             }
-            x[j * per_point + 1] = choice.0;
-            x[j * per_point + 2] = choice.1;
+            let (a, b) = (x[ry], x[rz]);
+            for k in TURNS.into_iter().filter(|&k| k != 0) {
+                let flipped = if k % 2 == 0 { a } else { -a };
+                try_angles(&mut x, (flipped, b + f64::from(k) * std::f64::consts::PI));
+            }
         }
     }
     x
@@ -969,9 +982,32 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // Which points the strokes see (the others keep their start through every search).
     let mut seen = vec![true; set.control_points.len()];
     let mut normal_candidates = vec![Vec::new(); set.control_points.len()];
+    // A second start: each point's robust axis (where it has one).
+    let mut robust_start: Option<(ControlSet, Vec<Vec<glam::DVec3>>)> = None;
     if planar && has(FitField::Rotation) && solver.global_start {
+        let robust = init::robust_normals(
+            &set,
+            &observations,
+            &leader,
+            solver.loss,
+            solver.direction_scale,
+        );
         normal_candidates = init::initialise_normals(&mut set, &observations, &leader);
         seen = normal_candidates.iter().map(|c| !c.is_empty()).collect();
+        let mut second = set.clone();
+        let mut candidates = normal_candidates.clone();
+        for (j, point) in second.control_points.iter_mut().enumerate() {
+            if let Some(axis) = robust[leader[j]] {
+                let (ry, rz) = init::normal_angles(axis);
+                point.rotation[1] = ry.to_degrees();
+                point.rotation[2] = rz.to_degrees();
+                candidates[j] = vec![axis];
+                seen[j] = true;
+            }
+        }
+        if robust.iter().any(Option::is_some) {
+            robust_start = Some((second, candidates));
+        }
     }
     log.push(StageSummary {
         name: "start".into(),
@@ -1032,7 +1068,19 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             Some(Levels::Free),
             schedule[0],
         );
-        set = problem.set_at(&resolve_turns(&problem, &seen, &normal_candidates));
+        set = problem.set_at(&resolve_turns(&problem, &mut seen, &normal_candidates));
+        if let Some((second, candidates)) = robust_start.take() {
+            let problem = make_problem(
+                Layout::for_texture(&[FitField::Rotation], points, kind),
+                &second,
+                Some(Levels::Free),
+                schedule[0],
+            );
+            robust_start = Some((
+                problem.set_at(&resolve_turns(&problem, &mut seen, &candidates)),
+                candidates,
+            ));
+        }
     }
     let mut last_problem_fields: Vec<FitField> = Vec::new();
     let geometric: Vec<FitField> = problem::GEOMETRIC_FIELDS
@@ -1067,20 +1115,46 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 .collect::<Vec<_>>(),
         );
         if level == 0 && !direction_fields.is_empty() {
+            // From the start, and from the robust axes: the robust end is kept if its cost
+            // is clearly lower (the directions' cost has minima far from the truth, and
+            // either start may lie in one; where the directions cannot tell the axes
+            // apart, as on a flat face, the costs differ by noise and the scatter's
+            // candidates, chosen across the surface, are the better guess).
+            let name = format!("directions{suffix}");
             let problem = make_problem(
                 Layout::for_texture(&direction_fields, points, kind),
                 &set,
                 Some(Levels::Free),
                 octaves,
             );
-            let (x, summary) = run_stage(
-                &format!("directions{suffix}"),
-                &problem,
-                problem.start.clone(),
-                solver,
-                control,
-            )?;
+            let (x, mut summary) =
+                run_stage(&name, &problem, problem.start.clone(), solver, control)?;
             set = problem.set_at(&x);
+            if let Some((second, _)) = robust_start.take()
+                && !control.interrupted()
+            {
+                let other = make_problem(
+                    Layout::for_texture(&direction_fields, points, kind),
+                    &second,
+                    Some(Levels::Free),
+                    octaves,
+                );
+                let (y, mut other_summary) = run_stage(
+                    &format!("{name} from the robust axes"),
+                    &other,
+                    other.start.clone(),
+                    solver,
+                    control,
+                )?;
+                if other_summary.end_cost < (1.0 - SECOND_START_GAIN) * summary.end_cost {
+                    set = other.set_at(&y);
+                    summary.name.push_str(" (not kept)");
+                } else {
+                    other_summary.name.push_str(" (not kept)");
+                }
+                log.push(summary);
+                summary = other_summary;
+            }
             last_problem_fields = direction_fields;
             log.push(summary);
             // Periods read off the strokes, once the normals are right. Directions and free

@@ -308,6 +308,63 @@ impl Observations {
         out.level_weights = weighting.table(&positions(&out.levels));
         out
     }
+
+    /// Per control point, the strokes that weigh on it: those with a sample at which the
+    /// point's weight is at least `min_weight`. A change of that point alone moves only
+    /// their residuals (up to the weights below `min_weight`).
+    pub fn strokes_around(&self, min_weight: f64) -> Vec<Vec<usize>> {
+        let mut around = vec![Vec::new(); self.control_points];
+        for (s, stroke) in self.strokes.iter().enumerate() {
+            let rows = |table: &WeightTable, range: std::ops::Range<usize>| {
+                range
+                    .flat_map(|i| {
+                        let (points, weights, _) = table.row(i);
+                        points.iter().zip(weights)
+                    })
+                    .filter(|(_, w)| **w >= min_weight)
+                    .map(|(j, _)| *j as usize)
+                    .collect::<Vec<_>>()
+            };
+            let mut points = rows(&self.direction_weights, stroke.directions.clone());
+            points.extend(rows(&self.level_weights, stroke.levels.clone()));
+            points.sort_unstable();
+            points.dedup();
+            for j in points {
+                around[j].push(s);
+            }
+        }
+        around
+    }
+
+    /// The observations of the strokes `strokes` (indices into [`Observations::strokes`]),
+    /// whole, with their samples and weight rows.
+    pub fn subset(&self, strokes: &[usize]) -> Observations {
+        let mut out = Observations {
+            directions: Vec::new(),
+            levels: Vec::new(),
+            strokes: Vec::with_capacity(strokes.len()),
+            control_points: self.control_points,
+            direction_weights: WeightTable::default(),
+            level_weights: WeightTable::default(),
+            dropped: Dropped::default(),
+        };
+        let (mut direction_rows, mut level_rows) = (Vec::new(), Vec::new());
+        for stroke in strokes.iter().map(|&s| &self.strokes[s]) {
+            let (level_start, direction_start) = (level_rows.len(), direction_rows.len());
+            level_rows.extend(stroke.levels.clone());
+            direction_rows.extend(stroke.directions.clone());
+            out.strokes.push(StrokeSamples {
+                levels: level_start..level_rows.len(),
+                directions: direction_start..direction_rows.len(),
+                ..stroke.clone()
+            });
+        }
+        out.levels = level_rows.iter().map(|&i| self.levels[i]).collect();
+        out.directions = direction_rows.iter().map(|&i| self.directions[i]).collect();
+        out.level_weights = self.level_weights.select(&level_rows);
+        out.direction_weights = self.direction_weights.select(&direction_rows);
+        out
+    }
 }
 
 #[cfg(test)]

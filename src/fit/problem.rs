@@ -351,6 +351,34 @@ fn columns_of(points: &[u32], per_point: usize) -> Vec<usize> {
 }
 
 impl GeometricProblem<'_> {
+    /// The same problem on `observations` (the strokes around control point `j`, see
+    /// [`Observations::strokes_around`]) with the smoothness and ties of `j` alone: a change of
+    /// `j`'s parameters moves this cost as it moves the whole one, at the cost of the
+    /// strokes near `j`. Geometric residuals only (no pixels).
+    pub fn around<'b>(&self, observations: &'b Observations, j: usize) -> GeometricProblem<'b> {
+        let of_j = |pairs: &[(usize, usize)]| -> Vec<(usize, usize)> {
+            pairs
+                .iter()
+                .copied()
+                .filter(|&(a, b)| a == j || b == j)
+                .collect()
+        };
+        GeometricProblem {
+            observations,
+            layout: self.layout.clone(),
+            base: self.base.clone(),
+            kind: self.kind,
+            params: self.params,
+            turbulence_on: self.turbulence_on,
+            settings: self.settings,
+            start: self.start.clone(),
+            neighbours: of_j(&self.neighbours),
+            photometric: None,
+            nearest: self.nearest,
+            ties: of_j(&self.ties),
+        }
+    }
+
     /// The set at parameters `x`.
     pub fn set_at(&self, x: &DVector<f64>) -> ControlSet {
         let mut set = self.base.clone();

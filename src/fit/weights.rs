@@ -310,6 +310,40 @@ impl WeightTable {
         ))
     }
 
+    /// The table of the samples `rows`, in that order (the bounds on the weight left out
+    /// stay the whole table's).
+    pub fn select(&self, rows: &[usize]) -> WeightTable {
+        let mut table = WeightTable {
+            offsets: Vec::with_capacity(rows.len() + 1),
+            neglected_max: self.neglected_max,
+            neglected_mean: self.neglected_mean,
+            neglected_measured_max: self.neglected_measured_max,
+            neglected_measured_mean: self.neglected_measured_mean,
+            ..WeightTable::default()
+        };
+        table.offsets.push(0);
+        for &i in rows {
+            let range = self.offsets[i]..self.offsets[i + 1];
+            table.points.extend_from_slice(&self.points[range.clone()]);
+            table
+                .weights
+                .extend_from_slice(&self.weights[range.clone()]);
+            table
+                .gradients
+                .extend_from_slice(&self.gradients[range.clone()]);
+            if !self.log_gradients.is_empty() {
+                table
+                    .log_gradients
+                    .extend_from_slice(&self.log_gradients[range.clone()]);
+                table
+                    .log_hessians
+                    .extend_from_slice(&self.log_hessians[range]);
+            }
+            table.offsets.push(table.points.len());
+        }
+        table
+    }
+
     /// The weight of control point `j` at sample `i` (0 if not kept).
     pub fn weight(&self, i: usize, j: usize) -> f64 {
         let (points, weights, _) = self.row(i);
