@@ -23,7 +23,7 @@ use glam::{DVec2, DVec3};
 use nalgebra::DVector;
 use tcf::fit::lm::NormalEquations;
 use tcf::fit::observations::{Dropped, Observations, Sample};
-use tcf::fit::problem::{GeometricProblem, Layout, ResidualSettings};
+use tcf::fit::problem::{GeometricProblem, Layout, ResidualSettings, Textures};
 use tcf::fit::weights::{WeightTable, Weighting};
 use tcf::geometry::bvh::Bvh;
 use tcf::project::{FitField, Loss, Photos};
@@ -122,7 +122,7 @@ fn linearisation(c: &mut Criterion) {
             observations: &obs,
             layout,
             base: base.clone(),
-            kind: TextureKind::Sine,
+            textures: Textures::single(TextureKind::Sine, positions.len()),
             params: PatternParams::default(),
             turbulence_on: false,
             settings: ResidualSettings {

@@ -40,11 +40,12 @@ fn sine_problem<'a>(
     levels: Option<Levels>,
 ) -> GeometricProblem<'a> {
     let start = layout.pack(&base);
+    let points = base.control_points.len();
     GeometricProblem {
         observations: obs,
         layout,
         base,
-        kind: tcf::texture::TextureKind::Sine,
+        textures: tcf::fit::problem::Textures::single(tcf::texture::TextureKind::Sine, points),
         params: tcf::texture::PatternParams::default(),
         turbulence_on: false,
         settings: ResidualSettings {
@@ -178,6 +179,75 @@ fn the_jacobian_matches_central_differences() {
             }
         }
         assert!(worst < 1e-5, "pixels {fields:?}: {worst}");
+    }
+}
+
+#[test]
+fn the_jacobian_of_a_set_of_several_texture_ids_matches_central_differences() {
+    // Sine, wood and turbulent marble blended (SPEC §3.4): the phase is the ids' phases
+    // averaged by their summed weights, whose gradients turn ∇φ too.
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (truth, obs) = truth_and_samples(&data);
+    let mut base = truth.clone();
+    base.control_points[1].texture = tcf::texture::TextureKind::Wood;
+    base.control_points[2].texture = tcf::texture::TextureKind::Marble;
+    for p in &mut base.control_points {
+        p.turbulence = 0.2;
+        p.rotation[1] += 7.0;
+    }
+    let fields = [
+        FitField::Rotation,
+        FitField::Scale,
+        FitField::Offset,
+        FitField::Turbulence,
+    ];
+    let textures = tcf::fit::problem::Textures::of_set(&base);
+    assert_eq!(textures.ids().len(), 3);
+    // Wood shows the scale along z′, sine and marble do not, so the blend fits it.
+    let layout = Layout::for_textures(&fields, 3, textures.ids());
+    assert_eq!(layout.per_point(), 3 + 2 + 3 + 1);
+    for levels in [None, Some(Levels::Free)] {
+        let mut problem =
+            sine_problem(&obs, layout.clone(), base.clone(), levels.is_none(), levels);
+        problem.textures = textures.clone();
+        problem.turbulence_on = true;
+        let start = layout.pack(&base);
+        // The model's vein directions are the TCF's, through its blended phase.
+        let tcf = tcf::tcf::Tcf::new(&base, problem.params);
+        let mut scratch = tcf::tcf::Scratch::default();
+        let model = problem.model_directions(&start);
+        let mut blended = 0;
+        for (sample, m) in obs.directions.iter().zip(&model) {
+            let e = tcf.evaluate_with_gradient(sample.position, &mut scratch);
+            let expected = sample
+                .image_vector(sample.normal.cross(e.phase_gradient))
+                .normalize();
+            let m = m.unwrap();
+            assert!(m.perp_dot(expected).abs() < 1e-9, "{m} vs {expected}");
+            blended += usize::from(scratch.weights().iter().all(|w| *w > 0.1));
+        }
+        assert!(blended > 20, "{blended}");
+        let (r, j) = problem.jacobian(&start);
+        assert!(r.iter().all(|v| v.is_finite()) && r.len() > 100);
+        // Central differences at h and h/2, Richardson-extrapolated (error O(h⁴)): wood's
+        // rings turn some samples' vein direction nearly into the view, where the residual
+        // bends too sharply for plain differences.
+        let central = |k: usize, h: f64| {
+            let (mut plus, mut minus) = (start.clone(), start.clone());
+            plus[k] += h;
+            minus[k] -= h;
+            (problem.jacobian(&plus).0 - problem.jacobian(&minus).0) / (2.0 * h)
+        };
+        let mut worst: f64 = 0.0;
+        for k in 0..start.len() {
+            let fd = (central(k, 5e-7) * 4.0 - central(k, 1e-6)) / 3.0;
+            let col = j.column(k).amax().max(1e-9);
+            worst = worst.max((fd - j.column(k)).amax() / col);
+        }
+        assert!(worst < 1e-6, "{levels:?}: {worst}");
     }
 }
 
@@ -367,6 +437,69 @@ fn directions_alone_find_the_vein_normals_from_the_default_start() {
     for p in &fitted.control_points {
         assert!(p.rotation.iter().all(|a| a.is_finite()));
     }
+}
+
+#[test]
+fn a_set_of_sine_and_stripes_fits_from_the_default_start() {
+    // TURNED with its second point striped: the ids blend by their summed weights, and
+    // both put their crests at phase ¼ (stripes of duty ½), so the crests stage serves.
+    let mixed = TURNED.replacen(
+        r#""position": [-0.5, 0.87, 0], "texture": "sine""#,
+        r#""position": [-0.5, 0.87, 0], "texture": "stripes""#,
+        1,
+    );
+    assert_ne!(mixed, TURNED);
+    let (truth, fitted, summary) = round_trip(
+        &mixed,
+        r#"{"fit": ["rotation", "scale", "colour1", "colour2"], "annotations": {"jitter_px": 0.3, "max_strokes": 40}}"#,
+    );
+    assert_eq!(
+        fitted.control_points[1].texture,
+        tcf::texture::TextureKind::Stripes
+    );
+    let errors = axis_errors(&truth, &fitted);
+    assert!(median(&errors) <= 1.0, "{errors:?}");
+    for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
+        let error = (f.scale[0] / t.scale[0] - 1.0).abs();
+        assert!(error < 0.02, "{} vs {}", f.scale[0], t.scale[0]);
+    }
+    assert_eq!(summary["converged"], true, "{summary}");
+}
+
+#[test]
+fn a_mixed_set_is_refused_what_it_cannot_fit() {
+    let dir = tempfile::tempdir().unwrap();
+    // Sine and wood: crests at phase ¼ and 0.
+    let wood = TURNED.replacen(r#""texture": "sine""#, r#""texture": "wood""#, 1);
+    sphere_scene(dir.path(), &wood, r#"{"annotations": {"max_strokes": 10}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let fit = |project: &str| {
+        std::fs::write(data.join("project.json"), project).unwrap();
+        let o = Command::new(TCF)
+            .args(["fit", "--quiet", "-o"])
+            .arg(dir.path().join("fit"))
+            .arg(&data)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (ok, message) = fit(r#"{"fit": ["rotation"]}"#);
+    assert!(
+        !ok && message.contains("controls.json") && message.contains("\"free\""),
+        "{message}"
+    );
+    let (ok, message) = fit(r#"{"fit": ["rotation", "position"], "solver": {"levels": "free"}}"#);
+    assert!(
+        !ok && message.contains("project.json") && message.contains("fit"),
+        "{message}"
+    );
+    // Free levels fit it.
+    let (ok, message) = fit(r#"{"fit": ["rotation"], "solver": {"levels": "free"}}"#);
+    assert!(ok, "{message}");
 }
 
 #[test]

@@ -65,7 +65,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         observations: &observations,
         layout,
         base: start.clone(),
-        kind: start.control_points[0].texture,
+        textures: crate::fit::problem::Textures::of_set(&start),
         params: dataset.project.pattern,
         turbulence_on: false,
         settings: ResidualSettings {

@@ -98,10 +98,17 @@ pub fn local_attributes(
     (values, value_gradients)
 }
 
+/// The texture ids at a point, each with its summed weight W (the weights of the control
+/// points carrying it, SPEC §3.4) and W's world gradient, per mesh unit. A set of one id
+/// has `[(id, 1, 0)]`.
+pub type Blend<'a> = &'a [(TextureKind, f64, DVec3)];
+
 /// Phase and value of the pattern at world point `point` with local attributes `a`, over
-/// any dual-number type: `P′ = S⁻¹ Rᵀ (P − T)`, `R = Rz Ry Rx`.
+/// any dual-number type: `P′ = S⁻¹ Rᵀ (P − T)`, `R = Rz Ry Rx`. Several ids blend as the
+/// TCF blends them: `v = Σ W_k v_k`, and `φ = Σ W_k φ_k / Σ W_k` over the ids with a
+/// phase (`None` where none of them has weight).
 fn texture_phase_value<D: DualNum<f64> + Copy>(
-    kind: TextureKind,
+    textures: &[(TextureKind, D)],
     params: &PatternParams,
     point: [D; 3],
     a: &[D; LOCAL],
@@ -121,19 +128,28 @@ fn texture_phase_value<D: DualNum<f64> + Copy>(
         dot(&c1) / a[index::SCALE + 1],
         dot(&c2) / a[index::SCALE + 2],
     ];
-    phase_and_value(
-        kind,
-        texture_point,
-        a[index::TURBULENCE],
-        turbulence_on,
-        params,
-    )
+    let tau = a[index::TURBULENCE];
+    if let [(kind, _)] = textures {
+        return phase_and_value(*kind, texture_point, tau, turbulence_on, params);
+    }
+    let mut value = D::from(0.0);
+    let (mut phase_sum, mut phase_weight) = (D::from(0.0), D::from(0.0));
+    for &(kind, w) in textures.iter().filter(|(_, w)| w.re() != 0.0) {
+        let (phase, v) = phase_and_value(kind, texture_point, tau, turbulence_on, params);
+        value += w * v;
+        if let Some(phi) = phase {
+            phase_sum += w * phi;
+            phase_weight += w;
+        }
+    }
+    let phase = (phase_weight.re() > 0.0).then(|| phase_sum / phase_weight);
+    (phase, value)
 }
 
 /// The phase (`None` without a vein texture), its world gradient and the value at `p`,
 /// without derivatives by the attributes: what a cost needs, at a tenth of the work.
 pub fn local_values(
-    kind: TextureKind,
+    blend: Blend,
     params: &PatternParams,
     p: DVec3,
     values: &[f64; LOCAL],
@@ -142,7 +158,9 @@ pub fn local_values(
 ) -> (Option<f64>, DVec3, f64) {
     let a: [Inner; LOCAL] = std::array::from_fn(|i| inner(values[i], value_gradients[i]));
     let point: [Inner; 3] = [0, 1, 2].map(|i| Inner::from_re(p[i]).derivative(i));
-    let (phase, value) = texture_phase_value(kind, params, point, &a, turbulence_on);
+    let textures = blend_weights(blend, inner);
+    let (phase, value) =
+        texture_phase_value(&textures[..blend.len()], params, point, &a, turbulence_on);
     match phase {
         Some(phase) => {
             let (phi, gradient) = inner_parts(&phase);
@@ -152,11 +170,27 @@ pub fn local_values(
     }
 }
 
-/// The local derivatives at world point `p` of a single-texture set, from the local
-/// attributes there (`values`, indexed by [`index`]) and their world gradients.
+/// The blend's weights as dual numbers (constant in the attributes), into a fixed array
+/// (no allocation per sample): the first `blend.len()` entries.
+fn blend_weights<D: Copy + From<f64>>(
+    blend: Blend,
+    dual: impl Fn(f64, DVec3) -> D,
+) -> [(TextureKind, D); TEXTURE_IDS] {
+    let mut out = [(TextureKind::Sine, D::from(0.0)); TEXTURE_IDS];
+    for (o, &(kind, w, g)) in out.iter_mut().zip(blend) {
+        *o = (kind, dual(w, g));
+    }
+    out
+}
+
+/// Texture ids there are (the most a blend holds).
+pub const TEXTURE_IDS: usize = 5;
+
+/// The local derivatives at world point `p`, from the local attributes there (`values`,
+/// indexed by [`index`]) and their world gradients, with the texture ids blended there.
 /// `turbulence_on`: evaluate the turbulence octaves (needed where τ ≠ 0 or τ is fitted).
 pub fn local_derivatives(
-    kind: TextureKind,
+    blend: Blend,
     params: &PatternParams,
     p: DVec3,
     values: &[f64; LOCAL],
@@ -171,7 +205,9 @@ pub fn local_derivatives(
         g[i] = 1.0;
         Outer::from_re(inner(p[i], g))
     });
-    let (phase, value) = texture_phase_value(kind, params, point, &a, turbulence_on);
+    let textures = blend_weights(blend, |w, g| Outer::from_re(inner(w, g)));
+    let (phase, value) =
+        texture_phase_value(&textures[..blend.len()], params, point, &a, turbulence_on);
     let outer_parts = |x: &Outer| -> ((f64, DVec3), [(f64, DVec3); LOCAL]) {
         let e = x.eps.unwrap_generic(Const::<LOCAL>, U1);
         (
@@ -203,6 +239,8 @@ mod tests {
     use super::*;
     use crate::tcf::{ControlSet, Scratch, Tcf};
 
+    const MARBLE: Blend = &[(TextureKind::Marble, 1.0, DVec3::ZERO)];
+
     fn set(json: &str) -> (ControlSet, Tcf) {
         let set = ControlSet::from_json(json, std::path::Path::new("c.json")).unwrap();
         let tcf = Tcf::new(&set, PatternParams::default());
@@ -222,12 +260,11 @@ mod tests {
             let e = tcf.evaluate_with_gradient(p, &mut scratch);
             let (a, g) = tcf.attributes_with_gradient(p, &mut scratch);
             let (a, g) = local_attributes(&a, &g);
-            let l = local_derivatives(TextureKind::Marble, tcf.params(), p, &a, &g, true);
+            let l = local_derivatives(MARBLE, tcf.params(), p, &a, &g, true);
             assert!((l.phase.unwrap() - e.phase.unwrap()).abs() < 1e-12);
             assert!((l.value - e.value).abs() < 1e-12);
             assert!((l.phase_gradient - e.phase_gradient).length() < 1e-9);
-            let (phase, gradient, value) =
-                local_values(TextureKind::Marble, tcf.params(), p, &a, &g, true);
+            let (phase, gradient, value) = local_values(MARBLE, tcf.params(), p, &a, &g, true);
             assert_eq!(phase, l.phase);
             assert!(
                 (gradient - l.phase_gradient).length() < 1e-12 && (value - l.value).abs() < 1e-15
@@ -244,7 +281,7 @@ mod tests {
         let mut scratch = Scratch::default();
         let (a, g) = tcf.attributes_with_gradient(p, &mut scratch);
         let (a, g) = local_attributes(&a, &g);
-        let l = local_derivatives(TextureKind::Marble, tcf.params(), p, &a, &g, true);
+        let l = local_derivatives(MARBLE, tcf.params(), p, &a, &g, true);
         // The scratch holds the weights and their gradients of that evaluation.
         let (w, grad_w) = (scratch.weights()[1], scratch.weight_gradient(1));
         let h = 1e-6;

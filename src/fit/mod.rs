@@ -773,16 +773,12 @@ pub struct StrokeMeasures {
 }
 
 /// Measures `set` against the dataset's strokes with the project's sampling and level
-/// settings; `None` when the set has no single vein texture (nothing to compare with).
+/// settings; `None` when the set has no vein texture (nothing to compare with).
 pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeasures> {
     let project = &dataset.project;
     let solver = &project.solver;
-    let kinds: std::collections::BTreeSet<TextureKind> =
-        set.control_points.iter().map(|p| p.texture).collect();
-    let [kind] = kinds.into_iter().collect::<Vec<_>>()[..] else {
-        return None;
-    };
-    let crest = crest_level(kind, &project.pattern)?;
+    let textures = problem::Textures::of_set(set);
+    let crest = crate::simulate::set_crest_level(set, &project.pattern)?;
     let weighting = weights::Weighting::of_set(set, solver.nearest as usize);
     let observations = Observations::new(
         dataset,
@@ -796,13 +792,13 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
     let turbulent = set.control_points.iter().any(|p| p.turbulence > 0.0);
     let problem = GeometricProblem {
         observations: &observations,
-        layout: Layout::for_texture(&[FitField::Rotation], points, kind),
+        layout: Layout::for_textures(&[FitField::Rotation], points, textures.ids()),
         base: set.clone(),
-        kind,
+        textures: textures.clone(),
         params: project.pattern,
         turbulence_on: turbulent && project.pattern.octaves > 0,
         settings: geometric_settings(project, Some(solver.levels), crest),
-        start: Layout::for_texture(&[FitField::Rotation], points, kind).pack(set),
+        start: Layout::for_textures(&[FitField::Rotation], points, textures.ids()).pack(set),
         neighbours: Vec::new(),
         photometric: None,
         nearest: solver.nearest as usize,
@@ -936,27 +932,46 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             place_control_points(&positions, solver.control_points as usize)
         }
     };
-    let kinds: std::collections::BTreeSet<TextureKind> =
-        set.control_points.iter().map(|p| p.texture).collect();
-    let kind = match kinds.iter().collect::<Vec<_>>().as_slice() {
-        [one] => **one,
-        _ => {
-            return Err(InputError::new(
-                dataset.dir.join("controls.json"),
-                "control_points[].texture",
-                "expected one texture id for every control point (fits of mixed ids are not supported)",
-            )
-            .into());
-        }
-    };
-    let Some(crest) = crest_level(kind, &project.pattern) else {
+    let textures = problem::Textures::of_set(&set);
+    let ids = textures.ids().to_vec();
+    let controls_file = dataset.dir.join("controls.json");
+    // The crest level of the strokes: the vein ids' (they must agree for crest levels).
+    let crests: Vec<f64> = ids
+        .iter()
+        .filter_map(|k| crest_level(*k, &project.pattern))
+        .collect();
+    let Some(&crest) = crests.first() else {
         return Err(InputError::new(
-            dataset.dir.join("controls.json"),
+            &controls_file,
             "control_points[].texture",
             "expected a vein texture (sine, marble, wood, stripes): checker has no veins to fit",
         )
         .into());
     };
+    if solver.levels == Levels::Crest && crests.iter().any(|c| (c - crest).abs() > 1e-12) {
+        return Err(InputError::new(
+            &controls_file,
+            "control_points[].texture",
+            format!(
+                "expected texture ids whose vein crests are one level of the phase for \
+                 solver.levels \"crest\" ({} differ); set solver.levels to \"free\"",
+                ids.iter()
+                    .map(|k| format!("{k:?}").to_lowercase())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )
+        .into());
+    }
+    if ids.len() > 1 && project.fit.contains(&FitField::Position) {
+        return Err(InputError::new(
+            dataset.dir.join("project.json"),
+            "fit",
+            "expected no \"position\" for a set of several texture ids (the ids' summed \
+             weights would move with the positions); fit the rest, or give every point one id",
+        )
+        .into());
+    }
     // The weights of a set's control points as they are now (they move if positions are
     // fitted).
     let weighting_at = |set: &ControlSet| weights::Weighting::of_set(set, solver.nearest as usize);
@@ -967,10 +982,13 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
 
     // 1. The global start.
     let start_clock = Instant::now();
-    let planar = matches!(
-        kind,
-        TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes
-    );
+    // Planar veins: every id with a phase is.
+    let planar = ids.iter().all(|k| {
+        matches!(
+            k,
+            TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes | TextureKind::Checker
+        )
+    });
     // Coincident points: each tied to the first at its position.
     let leader = coincident_leaders(&set);
     let ties: Vec<(usize, usize)> = leader
@@ -1046,7 +1064,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             observations: &observations,
             layout,
             base: base.clone(),
-            kind,
+            textures: textures.clone(),
             params: crate::texture::PatternParams {
                 octaves,
                 ..project.pattern
@@ -1063,7 +1081,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let points = set.control_points.len();
     if has(FitField::Rotation) && solver.global_start {
         let problem = make_problem(
-            Layout::for_texture(&[FitField::Rotation], points, kind),
+            Layout::for_textures(&[FitField::Rotation], points, &ids),
             &set,
             Some(Levels::Free),
             schedule[0],
@@ -1071,7 +1089,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         set = problem.set_at(&resolve_turns(&problem, &mut seen, &normal_candidates));
         if let Some((second, candidates)) = robust_start.take() {
             let problem = make_problem(
-                Layout::for_texture(&[FitField::Rotation], points, kind),
+                Layout::for_textures(&[FitField::Rotation], points, &ids),
                 &second,
                 Some(Levels::Free),
                 schedule[0],
@@ -1122,7 +1140,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             // candidates, chosen across the surface, are the better guess).
             let name = format!("directions{suffix}");
             let problem = make_problem(
-                Layout::for_texture(&direction_fields, points, kind),
+                Layout::for_textures(&direction_fields, points, &ids),
                 &set,
                 Some(Levels::Free),
                 octaves,
@@ -1134,7 +1152,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 && !control.interrupted()
             {
                 let other = make_problem(
-                    Layout::for_texture(&direction_fields, points, kind),
+                    Layout::for_textures(&direction_fields, points, &ids),
                     &second,
                     Some(Levels::Free),
                     octaves,
@@ -1181,7 +1199,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 let fields = usable(&geometric);
                 let cost = |candidate: &ControlSet| {
                     let p = make_problem(
-                        Layout::for_texture(&fields, points, kind),
+                        Layout::for_textures(&fields, points, &ids),
                         candidate,
                         Some(Levels::Crest),
                         octaves,
@@ -1202,7 +1220,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             && solver.global_start
         {
             let problem = make_problem(
-                Layout::for_texture(&[FitField::Rotation], points, kind),
+                Layout::for_textures(&[FitField::Rotation], points, &ids),
                 &set,
                 Some(solver.levels),
                 octaves,
@@ -1216,7 +1234,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         let fields = usable(&geometric);
         if !fields.is_empty() {
             let problem = make_problem(
-                Layout::for_texture(&fields, points, kind),
+                Layout::for_textures(&fields, points, &ids),
                 &set,
                 Some(solver.levels),
                 octaves,
@@ -1277,7 +1295,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             data.palette = (palette.colour1, palette.colour2);
             let problem = data.attach(
                 make_problem(
-                    Layout::for_texture(&last_problem_fields, points, kind),
+                    Layout::for_textures(&last_problem_fields, points, &ids),
                     &set,
                     Some(solver.levels),
                     full,
@@ -1306,7 +1324,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // fitted too (with the palette `palette`, linear).
     let final_problem = |base: &ControlSet, palette: (Vec<[f64; 3]>, Vec<[f64; 3]>)| {
         let problem = make_problem(
-            Layout::for_texture(&last_problem_fields, points, kind),
+            Layout::for_textures(&last_problem_fields, points, &ids),
             base,
             Some(solver.levels),
             full,
@@ -1421,7 +1439,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // Residuals per photograph at the fitted geometry.
     let photos = {
         let problem = make_problem(
-            Layout::for_texture(&last_problem_fields, points, kind),
+            Layout::for_textures(&last_problem_fields, points, &ids),
             &set,
             Some(solver.levels),
             full,

@@ -38,7 +38,7 @@ use crate::texture::{PatternParams, TextureKind};
 
 use super::colours::ColourSample;
 use super::lm::{Curvature, Linearisation, NormalEquations};
-use super::local::{LOCAL, LocalDerivatives, index, local_derivatives};
+use super::local::{LOCAL, LocalDerivatives, TEXTURE_IDS, index, local_derivatives};
 use super::observations::Observations;
 use super::sparse::{BlockSparse, RowGroup};
 use super::weights::{LogRow, Row, WeightTable, Weighting};
@@ -63,6 +63,63 @@ pub const POSITION: usize = LOCAL;
 
 /// Fitted scales stay within this factor of the control set's radius, either way.
 pub const SCALE_RANGE: f64 = 1e9;
+
+/// The texture ids of a set: the distinct ids, sorted, and each control point's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Textures {
+    ids: Vec<TextureKind>,
+    of_point: Vec<usize>,
+}
+
+impl Textures {
+    /// The ids of `set`'s control points.
+    pub fn of_set(set: &ControlSet) -> Self {
+        let mut ids: Vec<TextureKind> = set.control_points.iter().map(|p| p.texture).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        let of_point = set
+            .control_points
+            .iter()
+            .map(|p| ids.binary_search(&p.texture).unwrap_or(0))
+            .collect();
+        Self { ids, of_point }
+    }
+
+    /// Every one of `points` control points with id `kind`.
+    pub fn single(kind: TextureKind, points: usize) -> Self {
+        Self {
+            ids: vec![kind],
+            of_point: vec![0; points],
+        }
+    }
+
+    /// The distinct ids, sorted.
+    pub fn ids(&self) -> &[TextureKind] {
+        &self.ids
+    }
+
+    /// At a sample with weight row `row`: each id with its summed weight W and W's
+    /// gradient (zero if `held`), the first `len` entries of the array.
+    fn blend(&self, row: Row, held: bool) -> ([(TextureKind, f64, DVec3); TEXTURE_IDS], usize) {
+        let mut out = [(TextureKind::Sine, 0.0, DVec3::ZERO); TEXTURE_IDS];
+        for (o, &kind) in out.iter_mut().zip(&self.ids) {
+            o.0 = kind;
+        }
+        if let [_] = self.ids[..] {
+            out[0].1 = 1.0;
+            return (out, 1);
+        }
+        let (points, w, gw) = row;
+        for ((&j, w), gw) in points.iter().zip(w).zip(gw) {
+            let o = &mut out[self.of_point[j as usize]];
+            o.1 += w;
+            if !held {
+                o.2 += *gw;
+            }
+        }
+        (out, self.ids.len())
+    }
+}
 
 /// Which fields of every control point are parameters, and where.
 #[derive(Debug, Clone, PartialEq)]
@@ -101,21 +158,22 @@ impl Layout {
         }
     }
 
-    /// The layout of `fields` for texture `kind`: the scales along the veins are left out
-    /// (held at their start), for the veins do not show them: y′ and z′ of the planar
-    /// textures (sine, marble, stripes: the phase grows along x′ alone) and y′ of wood (the
-    /// axis its rings turn about). Turbulence sees them faintly, through the noise alone,
-    /// and a scale seen that faintly drifts without bound in a fit.
-    pub fn for_texture(fields: &[FitField], points: usize, kind: TextureKind) -> Self {
+    /// The layout of `fields` for the texture ids `ids`: the scales along the veins are
+    /// left out (held at their start), for the veins do not show them: y′ and z′ of the
+    /// planar textures (sine, marble, stripes: the phase grows along x′ alone) and y′ of
+    /// wood (the axis its rings turn about); with several ids, the scales none of them
+    /// shows. Turbulence sees them faintly, through the noise alone, and a scale seen that
+    /// faintly drifts without bound in a fit.
+    pub fn for_textures(fields: &[FitField], points: usize, ids: &[TextureKind]) -> Self {
         let mut layout = Self::new(fields, points);
-        let along_veins: &[usize] = match kind {
-            TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes => &[1, 2],
-            TextureKind::Wood => &[1],
-            TextureKind::Checker => &[],
+        let along_veins = |kind: &TextureKind, axis: usize| match kind {
+            TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes => axis != 0,
+            TextureKind::Wood => axis == 1,
+            TextureKind::Checker => false,
         };
-        layout
-            .locals
-            .retain(|&l| !(field_of(l) == FitField::Scale && along_veins.contains(&(l % 3))));
+        layout.locals.retain(|&l| {
+            !(field_of(l) == FitField::Scale && ids.iter().all(|k| along_veins(k, l % 3)))
+        });
         layout
     }
 
@@ -288,8 +346,9 @@ pub struct GeometricProblem<'a> {
     pub layout: Layout,
     /// The set the parameters are written into (its other fields stay).
     pub base: ControlSet,
-    /// The texture id (one per set).
-    pub kind: TextureKind,
+    /// The texture ids of the set (blended where several weigh, SPEC §3.4). With several,
+    /// positions are not fitted: the ids' summed weights would move with them.
+    pub textures: Textures,
     /// Pattern settings.
     pub params: PatternParams,
     /// Whether turbulence octaves are evaluated.
@@ -367,7 +426,7 @@ impl GeometricProblem<'_> {
             observations,
             layout: self.layout.clone(),
             base: self.base.clone(),
-            kind: self.kind,
+            textures: self.textures.clone(),
             params: self.params,
             turbulence_on: self.turbulence_on,
             settings: self.settings,
@@ -523,8 +582,11 @@ impl GeometricProblem<'_> {
             return self.local(attributes, position, row);
         }
         let (a, ga) = self.interpolate(attributes, row);
+        let (blend, ids) = self
+            .textures
+            .blend(row, !self.settings.exact_phase_gradient);
         let (phase, phase_gradient, value) = super::local::local_values(
-            self.kind,
+            &blend[..ids],
             &self.params,
             position,
             &a,
@@ -544,8 +606,11 @@ impl GeometricProblem<'_> {
     /// Local derivatives at a surface point whose weight row is `row`.
     fn local(&self, attributes: &[[f64; LOCAL]], position: DVec3, row: Row) -> LocalDerivatives {
         let (a, ga) = self.interpolate(attributes, row);
+        let (blend, ids) = self
+            .textures
+            .blend(row, !self.settings.exact_phase_gradient);
         local_derivatives(
-            self.kind,
+            &blend[..ids],
             &self.params,
             position,
             &a,
