@@ -1,7 +1,8 @@
 //! Throughput of the texture control function.
 //!
 //! * `pairs/kK/N`: weights plus all 16 attributes (SPEC §3.1–3.2) over 1e6 points with N
-//!   control points, k = 2 (the integer fast path) and k = 2.5 (the log path), in parallel.
+//!   control points, k = 2 (the integer fast path) and k = 2.5 (the log path), in parallel,
+//!   in blocks of 16 384 points into one reused buffer (as the numpy peer runs).
 //!   Criterion's element count is points × control points, so its "elem/s" is
 //!   pair-evaluations per second.
 //! * `full/N`: the whole TCF (attributes, texture space, the sine pattern, colour), k = 2.
@@ -20,6 +21,9 @@ use glam::DVec3;
 use rayon::prelude::*;
 use tcf::tcf::{ControlPoint, ControlSet, Evaluation, Scratch, Tcf};
 use tcf::texture::{PatternParams, TextureKind};
+
+/// Points per block of the `pairs` benchmark, as `scripts/peers/tcf_numpy.py` has them.
+const PAIR_BLOCK: usize = 16_384;
 
 fn control_set(n: usize, order: f64, texture: TextureKind, turbulence: f64) -> ControlSet {
     let control_points = (0..n)
@@ -157,8 +161,11 @@ fn bench(c: &mut Criterion) {
         };
         pts.len()
     ];
+    // The points in blocks of PAIR_BLOCK, each block's attributes into one reused buffer,
+    // as the numpy peer runs (its blocks of 16 384 points): what is measured is the
+    // evaluation, not the writing of 168 MB of attributes to memory.
     let mut attributes =
-        vec![tcf_of(1).attributes(DVec3::ZERO, &mut Scratch::default()); pts.len()];
+        vec![tcf_of(1).attributes(DVec3::ZERO, &mut Scratch::default()); PAIR_BLOCK];
     let mut group = c.benchmark_group("pairs");
     group.sample_size(10);
     for order in [2.0, 2.5] {
@@ -169,7 +176,11 @@ fn bench(c: &mut Criterion) {
             );
             group.throughput(Throughput::Elements((pts.len() * n) as u64));
             group.bench_with_input(BenchmarkId::new(format!("k{order}"), n), &n, |b, _| {
-                b.iter(|| tcf.attributes_batch(&pts, &mut attributes))
+                b.iter(|| {
+                    for block in pts.chunks(PAIR_BLOCK) {
+                        tcf.attributes_batch(block, &mut attributes[..block.len()]);
+                    }
+                })
             });
         }
     }
