@@ -1099,6 +1099,10 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 candidates,
             ));
         }
+        // The start's time includes the searches over its candidates.
+        if let Some(start) = log.stages.first_mut() {
+            start.seconds = start_clock.elapsed().as_secs_f64();
+        }
     }
     let mut last_problem_fields: Vec<FitField> = Vec::new();
     let geometric: Vec<FitField> = problem::GEOMETRIC_FIELDS
