@@ -409,8 +409,9 @@ fn a_start_in_a_wrong_minimum_of_the_directions_is_left_for_the_robust_axes() {
     // The bundled turbulent drum photographed at half resolution (320 × 240): on this draw
     // the scatter of the stroke tangents starts two of the four points 50°–80° off and
     // the directions' solve from there ends in a minimum 45° from the truth. The robust
-    // axes (each point's best of a lattice of axes under the Cauchy loss) start it where
-    // the solve reaches the truth's minimum, at under half the cost.
+    // axes (each point's best of 1 000 axes under the Cauchy loss, then a lattice searched
+    // point by point) start it where the solve reaches the truth's minimum, at under half
+    // the cost.
     let dir = tempfile::tempdir().unwrap();
     let scene = dir.path().join("scene");
     std::fs::create_dir(&scene).unwrap();
@@ -442,7 +443,7 @@ fn a_start_in_a_wrong_minimum_of_the_directions_is_left_for_the_robust_axes() {
         .collect();
     assert!(
         stages.contains(&"directions (0 octaves) (not kept)")
-            && stages.contains(&"directions (0 octaves) from the robust axes"),
+            && stages.contains(&"directions (0 octaves) from the robust axes and a lattice"),
         "{stages:?}"
     );
     let truth = ControlSet::read(&data.join("truth.json")).unwrap();

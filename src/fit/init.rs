@@ -79,7 +79,7 @@ fn dominant(row: super::weights::Row, leader: &[usize]) -> Option<(usize, f64)> 
 const ROBUST_AXES: usize = 1000;
 
 /// `count` unit axes spread evenly over the hemisphere `x ≥ 0` (a Fibonacci lattice).
-fn hemisphere_axes(count: usize) -> Vec<DVec3> {
+pub fn hemisphere_axes(count: usize) -> Vec<DVec3> {
     (0..count)
         .map(|g| {
             let z = 1.0 - (g as f64 + 0.5) / count as f64 * 2.0;

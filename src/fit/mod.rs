@@ -539,7 +539,10 @@ impl<T: lm::NormalEquations + ?Sized> lm::NormalEquations for &T {
 /// `ry → (−1)^k ry` keeps the vein normal's axis and flips its sign for odd k.
 const TURNS: [i32; 9] = [0, 1, -1, 2, -2, 3, -3, 4, -4];
 
-/// Share of the directions' cost the fit from the robust axes must save to be kept.
+/// Axes of the second start's lattice: 64 over the hemisphere, neighbours about 25° apart.
+const LATTICE_AXES: usize = 64;
+
+/// Share of the directions' cost the fit from the second start must save to be kept.
 const SECOND_START_GAIN: f64 = 0.05;
 
 /// Weight a stroke needs on a control point (at one of its samples) for the point's
@@ -1000,8 +1003,9 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // Which points the strokes see (the others keep their start through every search).
     let mut seen = vec![true; set.control_points.len()];
     let mut normal_candidates = vec![Vec::new(); set.control_points.len()];
-    // A second start: each point's robust axis (where it has one).
-    let mut robust_start: Option<(ControlSet, Vec<Vec<glam::DVec3>>)> = None;
+    // A second start and its candidates: each point's robust axis (where it has one), the
+    // scatter's candidates and a lattice of axes, searched point by point.
+    let mut second_start: Option<(ControlSet, Vec<Vec<glam::DVec3>>)> = None;
     if planar && has(FitField::Rotation) && solver.global_start {
         let robust = init::robust_normals(
             &set,
@@ -1023,9 +1027,16 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 seen[j] = true;
             }
         }
-        if robust.iter().any(Option::is_some) {
-            robust_start = Some((second, candidates));
+        let lattice = init::hemisphere_axes(LATTICE_AXES);
+        for ((c, &seen), scatter) in candidates.iter_mut().zip(&seen).zip(&normal_candidates) {
+            if seen {
+                if c.first() != scatter.first() {
+                    c.extend(scatter);
+                }
+                c.extend(&lattice);
+            }
         }
+        second_start = Some((second, candidates));
     }
     log.push(StageSummary {
         name: "start".into(),
@@ -1087,17 +1098,14 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             schedule[0],
         );
         set = problem.set_at(&resolve_turns(&problem, &mut seen, &normal_candidates));
-        if let Some((second, candidates)) = robust_start.take() {
+        if let Some((start, candidates)) = &mut second_start {
             let problem = make_problem(
                 Layout::for_textures(&[FitField::Rotation], points, &ids),
-                &second,
+                start,
                 Some(Levels::Free),
                 schedule[0],
             );
-            robust_start = Some((
-                problem.set_at(&resolve_turns(&problem, &mut seen, &candidates)),
-                candidates,
-            ));
+            *start = problem.set_at(&resolve_turns(&problem, &mut seen, candidates));
         }
         // The start's time includes the searches over its candidates.
         if let Some(start) = log.stages.first_mut() {
@@ -1137,11 +1145,11 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 .collect::<Vec<_>>(),
         );
         if level == 0 && !direction_fields.is_empty() {
-            // From the start, and from the robust axes: the robust end is kept if its cost
-            // is clearly lower (the directions' cost has minima far from the truth, and
-            // either start may lie in one; where the directions cannot tell the axes
-            // apart, as on a flat face, the costs differ by noise and the scatter's
-            // candidates, chosen across the surface, are the better guess).
+            // From the start, and from the second start: its end is kept if its cost is
+            // clearly lower (the directions' cost has minima far from the truth, and either
+            // start may lie in one; where the directions cannot tell the axes apart, as on
+            // a flat face, the costs differ by noise and the scatter's candidates, chosen
+            // across the surface, are the better guess).
             let name = format!("directions{suffix}");
             let problem = make_problem(
                 Layout::for_textures(&direction_fields, points, &ids),
@@ -1149,36 +1157,39 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 Some(Levels::Free),
                 octaves,
             );
-            let (x, mut summary) =
-                run_stage(&name, &problem, problem.start.clone(), solver, control)?;
+            let (x, summary) = run_stage(&name, &problem, problem.start.clone(), solver, control)?;
             set = problem.set_at(&x);
-            if let Some((second, _)) = robust_start.take()
+            let mut runs = vec![summary];
+            let mut kept = 0;
+            if let Some((start, _)) = second_start.take()
                 && !control.interrupted()
             {
                 let other = make_problem(
                     Layout::for_textures(&direction_fields, points, &ids),
-                    &second,
+                    &start,
                     Some(Levels::Free),
                     octaves,
                 );
-                let (y, mut other_summary) = run_stage(
-                    &format!("{name} from the robust axes"),
+                let (y, summary) = run_stage(
+                    &format!("{name} from the robust axes and a lattice"),
                     &other,
                     other.start.clone(),
                     solver,
                     control,
                 )?;
-                if other_summary.end_cost < (1.0 - SECOND_START_GAIN) * summary.end_cost {
+                if summary.end_cost < (1.0 - SECOND_START_GAIN) * runs[kept].end_cost {
                     set = other.set_at(&y);
+                    kept = runs.len();
+                }
+                runs.push(summary);
+            }
+            for (i, mut summary) in runs.into_iter().enumerate() {
+                if i != kept {
                     summary.name.push_str(" (not kept)");
-                } else {
-                    other_summary.name.push_str(" (not kept)");
                 }
                 log.push(summary);
-                summary = other_summary;
             }
             last_problem_fields = direction_fields;
-            log.push(summary);
             // Periods read off the strokes, once the normals are right. Directions and free
             // levels cannot tell a vein normal from its opposite, but crests can (the sine
             // turned over puts its crests half a period away): keep the sign whose crests
