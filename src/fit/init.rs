@@ -75,7 +75,7 @@ fn dominant(row: super::weights::Row, leader: &[usize]) -> Option<(usize, f64)> 
 }
 
 /// Vein-normal axes tried per control point by [`robust_normals`]: a lattice over the
-/// hemisphere, neighbours about 6° apart.
+/// hemisphere, every axis within 4.3° of one.
 const ROBUST_AXES: usize = 1000;
 
 /// `count` unit axes spread evenly over the hemisphere `x ≥ 0` (a Fibonacci lattice).

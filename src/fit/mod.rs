@@ -539,8 +539,9 @@ impl<T: lm::NormalEquations + ?Sized> lm::NormalEquations for &T {
 /// `ry → (−1)^k ry` keeps the vein normal's axis and flips its sign for odd k.
 const TURNS: [i32; 9] = [0, 1, -1, 2, -2, 3, -3, 4, -4];
 
-/// Axes of the second start's lattice: 64 over the hemisphere, neighbours about 25° apart.
-const LATTICE_AXES: usize = 64;
+/// Axes of the second start's lattice: 32 over the hemisphere, every axis within 23° of
+/// one (64, within 16°, took the drum's start from 0.2 s to 0.33 s for the same minima).
+const LATTICE_AXES: usize = 32;
 
 /// Share of the directions' cost the fit from the second start must save to be kept.
 const SECOND_START_GAIN: f64 = 0.05;
