@@ -506,7 +506,7 @@ fn a_mixed_set_is_refused_what_it_cannot_fit() {
 fn veins_at_a_shallow_angle_to_the_surface_are_found_from_the_default_start() {
     // SINE's first vein normal is 35° from the sphere's normal there (the veins cut the
     // surface at a shallow angle), which the strokes' scatter reads as one across the
-    // surface: from there and from the robust axes the directions end at 16 and 23 times
+    // surface: from there and from the robust axes the directions end at 35 and 45 times
     // the truth's cost (376 and 486 against 10.7, axes up to 63° off). The lattice of axes
     // searched point by point finds the truth's minimum.
     let (truth, fitted, summary) = round_trip(

@@ -184,7 +184,7 @@ fn blend_weights<D: Copy + From<f64>>(
 }
 
 /// Texture ids there are (the most a blend holds).
-pub const TEXTURE_IDS: usize = 5;
+pub const TEXTURE_IDS: usize = TextureKind::ALL.len();
 
 /// The local derivatives at world point `p`, from the local attributes there (`values`,
 /// indexed by [`index`]) and their world gradients, with the texture ids blended there.

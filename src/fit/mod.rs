@@ -559,15 +559,17 @@ const MIN_SEARCH_SAMPLES: usize = 3;
 /// sweeps), on the cost of the direction and level residuals of the strokes around it
 /// (the same change of cost as the whole problem's, at the price of those strokes): first
 /// the best of the start's `candidates` (each at the winding nearest the point's), then
-/// the best of its [`TURNS`]. A point whose strokes have samples is marked in `seen`.
+/// the best of its [`TURNS`]. `around` holds each point's strokes
+/// ([`Observations::strokes_around`] at [`AROUND_WEIGHT`]). A point whose strokes have
+/// samples is marked in `seen`.
 fn resolve_turns(
     problem: &GeometricProblem,
+    around: &[Vec<usize>],
     seen: &mut [bool],
     candidates: &[Vec<glam::DVec3>],
 ) -> DVector<f64> {
     let mut x = problem.start.clone();
     let per_point = problem.layout.per_point();
-    let around = problem.observations.strokes_around(AROUND_WEIGHT);
     for _sweep in 0..2 {
         for (j, strokes) in around.iter().enumerate() {
             let observations = problem.observations.subset(strokes);
@@ -1017,25 +1019,25 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         );
         normal_candidates = init::initialise_normals(&mut set, &observations, &leader);
         seen = normal_candidates.iter().map(|c| !c.is_empty()).collect();
+        let lattice = init::hemisphere_axes(LATTICE_AXES);
         let mut second = set.clone();
-        let mut candidates = normal_candidates.clone();
+        let mut candidates = Vec::with_capacity(second.control_points.len());
         for (j, point) in second.control_points.iter_mut().enumerate() {
-            if let Some(axis) = robust[leader[j]] {
+            let robust_axis = robust[leader[j]];
+            if let Some(axis) = robust_axis {
                 let (ry, rz) = init::normal_angles(axis);
                 point.rotation[1] = ry.to_degrees();
                 point.rotation[2] = rz.to_degrees();
-                candidates[j] = vec![axis];
                 seen[j] = true;
             }
-        }
-        let lattice = init::hemisphere_axes(LATTICE_AXES);
-        for ((c, &seen), scatter) in candidates.iter_mut().zip(&seen).zip(&normal_candidates) {
-            if seen {
-                if c.first() != scatter.first() {
-                    c.extend(scatter);
-                }
+            let mut c: Vec<glam::DVec3> = robust_axis
+                .into_iter()
+                .chain(normal_candidates[j].iter().copied())
+                .collect();
+            if seen[j] {
                 c.extend(&lattice);
             }
+            candidates.push(c);
         }
         second_start = Some((second, candidates));
     }
@@ -1098,7 +1100,13 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             Some(Levels::Free),
             schedule[0],
         );
-        set = problem.set_at(&resolve_turns(&problem, &mut seen, &normal_candidates));
+        let around = observations.strokes_around(AROUND_WEIGHT);
+        set = problem.set_at(&resolve_turns(
+            &problem,
+            &around,
+            &mut seen,
+            &normal_candidates,
+        ));
         if let Some((start, candidates)) = &mut second_start {
             let problem = make_problem(
                 Layout::for_textures(&[FitField::Rotation], points, &ids),
@@ -1106,7 +1114,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
                 Some(Levels::Free),
                 schedule[0],
             );
-            *start = problem.set_at(&resolve_turns(&problem, &mut seen, candidates));
+            *start = problem.set_at(&resolve_turns(&problem, &around, &mut seen, candidates));
         }
         // The start's time includes the searches over its candidates.
         if let Some(start) = log.stages.first_mut() {
