@@ -85,6 +85,7 @@ fn observations(m: usize, positions: &[DVec3], radius: f64) -> Observations {
         control_points: positions.len(),
         level_weights: WeightTable::default(),
         dropped: Dropped::default(),
+        spacing_px: 4.0,
     }
 }
 

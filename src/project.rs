@@ -300,6 +300,14 @@ pub struct Solver {
     pub photometric_weight: f64,
     /// Pixel stride of the colour samples.
     pub colour_stride_px: u32,
+    /// Most colour samples: where `colour_stride_px` would lay more grid points than this
+    /// over all photographs together, the stride is widened for every photograph alike
+    /// (0: no limit). Keeps the pixel stage's time and memory bounded on photographs of
+    /// tens of megapixels.
+    pub max_colour_samples: u32,
+    /// Most direction samples: where `sample_spacing_px` would place more than this along
+    /// all strokes together, the spacing is widened for every stroke alike (0: no limit).
+    pub max_direction_samples: u32,
     /// Control points to place when the dataset has no controls.json.
     pub control_points: u32,
     /// Find a global start from the strokes (false: start from controls.json's values).
@@ -326,6 +334,8 @@ impl Default for Solver {
             smoothness_weight: 0.0,
             photometric_weight: 1.0,
             colour_stride_px: 4,
+            max_colour_samples: 500_000,
+            max_direction_samples: 50_000,
             control_points: 8,
             global_start: true,
             nearest: 0,

@@ -440,6 +440,60 @@ fn directions_alone_find_the_vein_normals_from_the_default_start() {
 }
 
 #[test]
+fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
+    let dir = tempfile::tempdir().unwrap();
+    let project = r#"{"solver": {"max_colour_samples": 2000, "max_direction_samples": 100}}"#;
+    sphere_scene(dir.path(), TURNED, project);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let mut dataset = Dataset::load(&data).unwrap();
+    let length: f64 = dataset
+        .photos
+        .iter()
+        .flat_map(|p| &p.strokes)
+        .flat_map(|s| s.windows(2))
+        .map(|c| c[0].distance(c[1]))
+        .sum();
+    // Three 320 × 240 photographs: 3 · ⌈320/s⌉ · ⌈240/s⌉ is 2 304 at s = 10, 1 980 at 11.
+    assert_eq!(tcf::fit::colours::colour_stride(&dataset), 11);
+    let sampling = SamplingSettings::of_dataset(&dataset);
+    assert!((sampling.spacing_px - length / 100.0).abs() < 1e-9 * length);
+    assert!(sampling.spacing_px > 4.0, "{}", sampling.spacing_px);
+    // Budgets that do not bind, or none, leave the project's own spacing and stride.
+    dataset.project.solver.max_colour_samples = 0;
+    dataset.project.solver.max_direction_samples = 1_000_000;
+    assert_eq!(tcf::fit::colours::colour_stride(&dataset), 4);
+    assert_eq!(SamplingSettings::of_dataset(&dataset).spacing_px, 4.0);
+    dataset.project.solver.max_colour_samples = 1;
+    assert_eq!(
+        tcf::fit::colours::colour_stride(&dataset),
+        320,
+        "one point a photograph"
+    );
+
+    let out = dir.path().join("fit");
+    let o = Command::new(TCF)
+        .args(["fit", "--quiet", "-o"])
+        .arg(&out)
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let observations = &summary["observations"];
+    assert_eq!(observations["colour_stride_px"], 11);
+    assert!(observations["colour_samples"].as_u64().unwrap() <= 2000);
+    let strokes = observations["strokes"].as_u64().unwrap();
+    let directions = observations["direction_samples"].as_u64().unwrap();
+    assert!(directions <= 100 + strokes, "{directions} samples");
+    let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
+    let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
+    let errors = axis_errors(&truth, &fitted);
+    assert!(median(&errors) <= 2.0, "{errors:?}");
+}
+
+#[test]
 fn a_set_of_sine_and_stripes_fits_from_the_default_start() {
     // TURNED with its second point striped: the ids blend by their summed weights, and
     // both put their crests at phase ¼ (stripes of duty ½), so the crests stage serves.

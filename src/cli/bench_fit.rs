@@ -50,14 +50,10 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         .map(|p| glam::DVec3::from_array(p.position))
         .collect();
     let weighting = Weighting::new(&positions, start.order, start.radius, 0);
-    let s = &dataset.project.solver;
     let observations = Observations::new(
         &dataset,
         &weighting,
-        &SamplingSettings {
-            spacing_px: s.sample_spacing_px,
-            max_view_angle_deg: s.max_view_angle_deg,
-        },
+        &SamplingSettings::of_dataset(&dataset),
     );
     let layout = Layout::new(&[FitField::Rotation], start.control_points.len());
     let x0 = layout.pack(&start);

@@ -45,7 +45,51 @@ pub struct ColourSample {
     pub observed: [f64; 3],
 }
 
-/// Samples every photograph of the dataset.
+/// The pixel stride of the colour samples: `solver.colour_stride_px`, widened for every
+/// photograph alike where the grid over all photographs would have more than
+/// `solver.max_colour_samples` points.
+pub fn colour_stride(dataset: &Dataset) -> u32 {
+    let solver = &dataset.project.solver;
+    let grid_points = |stride: u32| -> u64 {
+        dataset
+            .photos
+            .iter()
+            .map(|photo| {
+                let (w, h) = (
+                    photo.camera.intrinsics.width,
+                    photo.camera.intrinsics.height,
+                );
+                u64::from(w.div_ceil(stride)) * u64::from(h.div_ceil(stride))
+            })
+            .sum()
+    };
+    let budget = u64::from(solver.max_colour_samples);
+    if budget == 0 {
+        return solver.colour_stride_px;
+    }
+    // No stride below √(pixels / budget) fits; past the largest side every photograph
+    // is one grid point.
+    let pixels: f64 = dataset
+        .photos
+        .iter()
+        .map(|p| f64::from(p.camera.intrinsics.width) * f64::from(p.camera.intrinsics.height))
+        .sum();
+    let largest_side = dataset
+        .photos
+        .iter()
+        .map(|p| p.camera.intrinsics.width.max(p.camera.intrinsics.height))
+        .max()
+        .unwrap_or(1);
+    let mut stride = solver
+        .colour_stride_px
+        .max(((pixels / budget as f64).sqrt() as u32).min(largest_side));
+    while grid_points(stride) > budget && stride < largest_side {
+        stride += 1;
+    }
+    stride
+}
+
+/// Samples every photograph of the dataset on a grid of `stride` pixels.
 pub fn colour_samples(dataset: &Dataset, stride: u32) -> Result<Vec<ColourSample>> {
     let offset = shadow_offset(&dataset.mesh);
     let effects = &Effects::from_photos(&dataset.project.photos);

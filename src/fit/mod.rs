@@ -94,6 +94,12 @@ pub struct ObservationSummary {
     pub level_samples: usize,
     /// Colour samples used.
     pub colour_samples: usize,
+    /// Spacing of the direction samples along the strokes, pixels
+    /// (`solver.sample_spacing_px`, or wider where `solver.max_direction_samples` binds).
+    pub sample_spacing_px: f64,
+    /// Pixel stride of the colour samples (`solver.colour_stride_px`, or wider where
+    /// `solver.max_colour_samples` binds).
+    pub colour_stride_px: u32,
     /// What was dropped and why.
     pub dropped: Dropped,
     /// Control points whose weights are kept at each sample (`null`: all).
@@ -786,14 +792,8 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
     let textures = problem::Textures::of_set(set);
     let crest = crate::simulate::set_crest_level(set, &project.pattern)?;
     let weighting = weights::Weighting::of_set(set, solver.nearest as usize);
-    let observations = Observations::new(
-        dataset,
-        &weighting,
-        &SamplingSettings {
-            spacing_px: solver.sample_spacing_px,
-            max_view_angle_deg: solver.max_view_angle_deg,
-        },
-    );
+    let observations =
+        Observations::new(dataset, &weighting, &SamplingSettings::of_dataset(dataset));
     let points = set.control_points.len();
     let turbulent = set.control_points.iter().any(|p| p.turbulence > 0.0);
     let problem = GeometricProblem {
@@ -916,10 +916,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let clock = Instant::now();
     let project = &dataset.project;
     let solver = &project.solver;
-    let sampling = SamplingSettings {
-        spacing_px: solver.sample_spacing_px,
-        max_view_angle_deg: solver.max_view_angle_deg,
-    };
+    let sampling = SamplingSettings::of_dataset(dataset);
     let mut set = match &dataset.start {
         Some(s) => s.clone(),
         None => {
@@ -1286,13 +1283,14 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     // dominates the pixels' residuals, and each iteration costs the noise's derivatives
     // at every pixel.
     let colour_fitted = has(FitField::Colour1) || has(FitField::Colour2);
+    let colour_stride = colours::colour_stride(dataset);
     let mut pixels: Option<Pixels> = None;
     if solver.photometric_weight > 0.0
         && !turbulence_on
         && !last_problem_fields.is_empty()
         && !control.interrupted()
     {
-        let samples = colours::colour_samples(dataset, solver.colour_stride_px)?;
+        let samples = colours::colour_samples(dataset, colour_stride)?;
         let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
         let mut data = Pixels {
             table: weighting_at(&set).table(&positions),
@@ -1479,7 +1477,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         let clock = Instant::now();
         let samples = match pixels {
             Some(data) => data.samples,
-            None => colours::colour_samples(dataset, solver.colour_stride_px)?,
+            None => colours::colour_samples(dataset, colour_stride)?,
         };
         let tcf = Tcf::new(&set, project.pattern);
         let (start1, start2) = (linear_palette(&set, 1), linear_palette(&set, 2));
@@ -1556,6 +1554,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             direction_samples: observations.directions.len(),
             level_samples: observations.levels.len(),
             colour_samples,
+            sample_spacing_px: observations.spacing_px,
+            colour_stride_px: colour_stride,
             dropped: observations.dropped.clone(),
             nearest: (solver.nearest > 0 && (solver.nearest as usize) < points)
                 .then_some(solver.nearest),

@@ -110,6 +110,8 @@ pub struct Observations {
     pub level_weights: WeightTable,
     /// What was left out.
     pub dropped: Dropped,
+    /// Spacing of the direction samples along each stroke, pixels.
+    pub spacing_px: f64,
 }
 
 /// How samples are taken.
@@ -119,6 +121,32 @@ pub struct SamplingSettings {
     pub spacing_px: f64,
     /// Largest angle between view ray and normal, degrees.
     pub max_view_angle_deg: f64,
+}
+
+impl SamplingSettings {
+    /// The project's sampling for `dataset`: direction samples every
+    /// `solver.sample_spacing_px`, widened for every stroke alike where the strokes' total
+    /// length would give more than `solver.max_direction_samples` of them.
+    pub fn of_dataset(dataset: &Dataset) -> Self {
+        let solver = &dataset.project.solver;
+        let length: f64 = dataset
+            .photos
+            .iter()
+            .flat_map(|photo| &photo.strokes)
+            .flat_map(|stroke| stroke.windows(2))
+            .map(|chord| chord[0].distance(chord[1]))
+            .sum();
+        let budget = f64::from(solver.max_direction_samples);
+        let spacing_px = if budget > 0.0 {
+            solver.sample_spacing_px.max(length / budget)
+        } else {
+            solver.sample_spacing_px
+        };
+        Self {
+            spacing_px,
+            max_view_angle_deg: solver.max_view_angle_deg,
+        }
+    }
 }
 
 enum Outcome {
@@ -259,6 +287,7 @@ impl Observations {
             direction_weights: WeightTable::default(),
             level_weights: WeightTable::default(),
             dropped: Dropped::default(),
+            spacing_px: settings.spacing_px,
         };
         for (s, ((photo, index, _), (vertices, directions))) in
             strokes.iter().zip(per_stroke).enumerate()
@@ -347,6 +376,7 @@ impl Observations {
             direction_weights: WeightTable::default(),
             level_weights: WeightTable::default(),
             dropped: Dropped::default(),
+            spacing_px: self.spacing_px,
         };
         let (mut direction_rows, mut level_rows) = (Vec::new(), Vec::new());
         for stroke in strokes.iter().map(|&s| &self.strokes[s]) {

@@ -350,7 +350,7 @@ pub fn verify(
                 for s in strokes {
                     angles.extend(s.directions.clone().filter_map(|i| m.directions[i]));
                     distances.extend(s.levels.clone().filter_map(|i| m.levels[i]));
-                    let spacing = project.solver.sample_spacing_px.max(1e-3);
+                    let spacing = m.observations.spacing_px.max(1e-3);
                     let every = (TICK_SPACING_PX / spacing).ceil().max(1.0) as usize;
                     ticks.extend(s.directions.clone().step_by(every).filter_map(|i| {
                         m.model_directions[i].map(|d| (m.observations.directions[i].pixel, d))
