@@ -55,9 +55,12 @@ pub fn linear_to_srgb8(linear: f64) -> u8 {
     (linear_to_srgb(linear) * 255.0 + 0.5).floor().min(255.0) as u8
 }
 
-/// The linear value of an 8-bit sRGB sample.
+/// The linear value of an 8-bit sRGB sample (from a table of the 256, computed once).
 pub fn srgb8_to_linear(encoded: u8) -> f64 {
-    srgb_to_linear(f64::from(encoded) / 255.0)
+    static TABLE: std::sync::LazyLock<[f64; 256]> = std::sync::LazyLock::new(|| {
+        std::array::from_fn(|code| srgb_to_linear(code as f64 / 255.0))
+    });
+    TABLE[usize::from(encoded)]
 }
 
 /// CIELAB (D65 white, CIE 1976) of a linear sRGB colour: L* in [0, 100].

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use image::codecs::jpeg::JpegEncoder;
 use image::{ImageEncoder, codecs::png::PngEncoder};
+use rayon::prelude::*;
 
 use crate::colour::{Rgb, linear_to_srgb8};
 use crate::error::{InputError, Result};
@@ -88,14 +89,20 @@ pub fn write_srgb8(path: &Path, width: u32, height: u32, linear: &[Rgb]) -> Resu
     if let Some(parent) = path.parent() {
         create_dir(parent)?;
     }
-    let pixels: Vec<u8> = linear.iter().flat_map(|c| c.map(linear_to_srgb8)).collect();
+    let pixels: Vec<u8> = linear
+        .par_iter()
+        .flat_map_iter(|c| c.map(linear_to_srgb8))
+        .collect();
     write_atomically(path, |w| {
         encode_into(w, format, JPEG_QUALITY, width, height, &pixels)
     })
 }
 
-/// Writes an 8-bit RGB PNG of already encoded samples.
+/// Writes an 8-bit RGB PNG of already encoded samples, creating its folder if need be.
 pub fn write_rgb8_png(path: &Path, width: u32, height: u32, samples: &[u8]) -> Result<()> {
+    if let Some(parent) = path.parent() {
+        create_dir(parent)?;
+    }
     write_atomically(path, |w| {
         encode_into(w, Format::Png, JPEG_QUALITY, width, height, samples)
     })

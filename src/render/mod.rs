@@ -224,6 +224,32 @@ impl<'a> Renderer<'a> {
 }
 
 impl Renderer<'_> {
+    /// Per pixel of one camera, row-major, whether the ray through its centre meets the
+    /// mesh: the `depth.is_some()` of [`Renderer::auxiliary`] without its buffers.
+    pub fn coverage(&self, camera: &PosedCamera) -> Vec<bool> {
+        let (w, h) = (
+            camera.intrinsics.width as usize,
+            camera.intrinsics.height as usize,
+        );
+        let mut hits = vec![false; w * h];
+        hits.par_chunks_mut(w)
+            .enumerate()
+            .for_each_init(RowRays::default, |row_rays, (y, row)| {
+                row_rays.cast(
+                    self.bvh,
+                    (0..w).map(|x| {
+                        camera
+                            .ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
+                            .map(|(origin, direction)| Ray::new(origin, direction))
+                    }),
+                );
+                for (pixel, (ray, hit)) in row.iter_mut().zip(row_rays.results()) {
+                    *pixel = ray.is_some() && hit.is_some();
+                }
+            });
+        hits
+    }
+
     /// The auxiliary buffers of one camera; the phase is evaluated only when asked.
     pub fn auxiliary(&self, camera: &PosedCamera, with_phase: bool) -> AuxiliaryBuffers {
         let (w, h) = (

@@ -16,6 +16,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use glam::DVec2;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::colour::linear_to_srgb8;
@@ -23,7 +24,7 @@ use crate::error::Result;
 use crate::fit::dataset::Dataset;
 use crate::fit::lm::Termination;
 use crate::fit::{Spread, StageSummary, Unobservable, measure_strokes};
-use crate::io::image::{Format, encode_rgb8, write_srgb8};
+use crate::io::image::{Format, encode_rgb8, write_rgb8_png};
 use crate::project::FitField;
 use crate::render::{Effects, Renderer};
 use crate::simulate::camera_effects::{self, CameraEffects};
@@ -301,7 +302,7 @@ pub fn verify(
     let measured = measure_strokes(dataset, set);
     let strokes_seconds = strokes_clock.elapsed().as_secs_f64();
 
-    let mut comparisons: Vec<ColourComparison> = Vec::new();
+    let mut pooled = ColourComparison::default();
     let mut photos = Vec::new();
     let mut views = Vec::new();
     let mut render_seconds = 0.0;
@@ -320,26 +321,24 @@ pub fn verify(
             0,
             index as u64,
         );
-        let hit: Vec<bool> = renderer
-            .auxiliary(camera, false)
-            .depth
-            .iter()
-            .map(Option::is_some)
-            .collect();
+        let hit = renderer.coverage(camera);
         let seconds = render_clock.elapsed().as_secs_f64();
         render_seconds += seconds;
+        let render: Vec<u8> = linear
+            .par_iter()
+            .flat_map_iter(|c| c.map(linear_to_srgb8))
+            .collect();
         if let Some(dir) = renders_dir {
             let stem = Path::new(&photo.name)
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| format!("photo{index}"));
-            write_srgb8(&dir.join(format!("{stem}.png")), w, h, &linear)?;
+            write_rgb8_png(&dir.join(format!("{stem}.png")), w, h, &render)?;
         }
-        let render: Vec<u8> = linear.iter().flat_map(|c| c.map(linear_to_srgb8)).collect();
         let mask = object_mask(&hit, w as usize, h as usize, |x, y| {
             photo.in_mask(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
         });
-        let comparison = compare(&image.srgb8, &render, w as usize, h as usize, &mask);
+        let (comparison, delta_e) = compare(&image.srgb8, &render, w as usize, h as usize, &mask);
 
         let (angles, distances, unexplained, fitted_directions) = match &measured {
             Some(m) => {
@@ -367,11 +366,7 @@ pub fn verify(
         };
 
         let factor = w.max(h).div_ceil(DISPLAY_SIZE_PX).max(1);
-        let difference: Vec<u8> = comparison
-            .delta_e
-            .iter()
-            .flat_map(|&v| difference_colour(v))
-            .collect();
+        let difference: Vec<u8> = delta_e.iter().flat_map(|&v| difference_colour(v)).collect();
         let jpeg = |samples: &[u8]| {
             let (s, dw, dh) = shrink(samples, w, h, factor);
             encode_rgb8(Format::Jpeg, DISPLAY_JPEG_QUALITY, dw, dh, &s).map(|b| (b, dw, dh))
@@ -390,7 +385,7 @@ pub fn verify(
             name: photo.name.clone(),
             width: w,
             height: h,
-            colour: ColourMetrics::pool(&[&comparison]),
+            colour: ColourMetrics::of(&comparison),
             directions: DirectionMetrics::of(&angles),
             level_px: Spread::of(&distances),
             strokes: photo.strokes.len(),
@@ -398,14 +393,7 @@ pub fn verify(
             render_seconds: seconds,
         });
         // Only the pooled sums are kept: the per-pixel map has been drawn.
-        comparisons.push(ColourComparison {
-            delta_e: comparison
-                .delta_e
-                .into_iter()
-                .filter(|v| !v.is_nan())
-                .collect(),
-            ..comparison
-        });
+        pooled.add(&comparison);
     }
 
     let all_angles: Vec<f64> = measured
@@ -418,7 +406,7 @@ pub fn verify(
         .unwrap_or_default();
     let overall = Overall {
         photos: photos.len(),
-        colour: ColourMetrics::pool(&comparisons.iter().collect::<Vec<_>>()),
+        colour: ColourMetrics::of(&pooled),
         directions: DirectionMetrics::of(&all_angles),
         level_px: Spread::of(&all_distances),
         strokes: photos.iter().map(|p| p.strokes).sum(),
