@@ -10,10 +10,13 @@ runs `tcf fit` (rotations only, the K nearest control points, no global start) a
 compared with the truth by the median vein-axis error. Usage:
 
     scripts/many_points.py [--points 1000] [--nearest 16] [--strokes 200] [--variants none,1]
-                           [--work target/many]
+                           [--colour-budget N] [--work target/many]
 
-where each variant is a smoothness_weight ("none" for 0) and --strokes the most strokes
-per photograph. Takes 13-16 minutes per variant at 1000 points on two cores (the pixel
+where each variant is a smoothness_weight ("none" for 0), --nearest a comma-separated
+list of K (0: every control point's weight, exactly), each fitted with every variant on
+the same dataset, --strokes the most strokes per photograph, and --colour-budget sets
+solver.max_colour_samples (0: every 4th pixel whatever the photographs' size; without it,
+tcf's default). Takes 13-16 minutes per variant at 1000 points on two cores (the pixel
 stage is most of it). Standard library only, besides the release build of tcf.
 """
 import argparse
@@ -62,7 +65,8 @@ def median(values):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=1000)
-    parser.add_argument("--nearest", type=int, default=16)
+    parser.add_argument("--nearest", default="16")
+    parser.add_argument("--colour-budget", type=int, default=None)
     parser.add_argument("--variants", default="none,1")
     parser.add_argument("--strokes", type=int, default=200, help="most strokes per photograph")
     parser.add_argument("--work", default=str(ROOT / "target" / "many"))
@@ -104,12 +108,15 @@ def main():
     (data / "controls.json").write_text(json.dumps(start, indent=1))
     print(f"{args.points} points, radius {0.5 * spacing:.3f}, start median axis error "
           f"{median(axis_errors(truth, start)):.2f} deg")
-    for variant in args.variants.split(","):
+    runs = [(k, v) for k in args.nearest.split(",") for v in args.variants.split(",")]
+    for nearest, variant in runs:
         project = json.loads((data / "project.json").read_text())
-        project["solver"] = {"nearest": args.nearest, "global_start": False,
+        project["solver"] = {"nearest": int(nearest), "global_start": False,
                              "smoothness_weight": 0.0 if variant == "none" else float(variant)}
+        if args.colour_budget is not None:
+            project["solver"]["max_colour_samples"] = args.colour_budget
         (data / "project.json").write_text(json.dumps(project, indent=1))
-        out = work / f"fit-{variant}"
+        out = work / f"fit-{nearest}-{variant}"
         clock = time.monotonic()
         subprocess.run([str(TCF), "fit", str(data), "-o", str(out), "--quiet"], check=True)
         seconds = time.monotonic() - clock
@@ -118,9 +125,10 @@ def main():
         stages = ", ".join(f"{s['name']} {s['iterations']} it {s['start_cost']:.3g} -> {s['end_cost']:.3g}"
                            f" ({s.get('termination')})" for s in summary["stages"] if s["iterations"])
         obs = summary["observations"]
-        print(f"smoothness {variant}: {seconds:.0f} s, median axis error {median(axis_errors(truth, fitted)):.2f} deg,"
+        print(f"nearest {nearest}, smoothness {variant}: {seconds:.0f} s, median axis error {median(axis_errors(truth, fitted)):.2f} deg,"
               f" {obs['strokes']} strokes, {obs['direction_samples']} direction and {obs['level_samples']} level"
-              f" samples, weight left out {obs['neglected_weight']['measured_mean']:.3f}; {stages}", flush=True)
+              f" samples, {obs['colour_samples']} colour samples (stride {obs['colour_stride_px']}),"
+              f" weight left out {obs['neglected_weight']['measured_mean']:.3f}; {stages}", flush=True)
 
 
 if __name__ == "__main__":

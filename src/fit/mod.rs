@@ -92,7 +92,8 @@ pub struct ObservationSummary {
     pub direction_samples: usize,
     /// Level samples used.
     pub level_samples: usize,
-    /// Colour samples used.
+    /// Colour samples used by the colours' fit, or by the pixel stage when the colours are
+    /// not fitted (0: neither ran).
     pub colour_samples: usize,
     /// Spacing of the direction samples along the strokes, pixels
     /// (`solver.sample_spacing_px`, or wider where `solver.max_direction_samples` binds).
@@ -1472,7 +1473,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
 
     // 4. Colours.
     let mut colour_rms = None;
-    let mut colour_samples = 0;
+    // The pixels the pixel stage compared, unless the colours' fit below says otherwise.
+    let mut colour_samples = pixels.as_ref().map_or(0, |data| data.samples.len());
     if colour_fitted && !control.interrupted() {
         let clock = Instant::now();
         let samples = match pixels {
