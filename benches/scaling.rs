@@ -142,6 +142,7 @@ fn linearisation(c: &mut Criterion) {
             photometric: None,
             nearest: 0,
             ties: Vec::new(),
+            far_field: None,
         };
         let x: DVector<f64> = start;
         group.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {

@@ -64,6 +64,7 @@ fn sine_problem<'a>(
         photometric: None,
         nearest: 0,
         ties: Vec::new(),
+        far_field: None,
     }
 }
 
@@ -146,6 +147,7 @@ fn the_jacobian_matches_central_differences() {
             .map(|p| tcf::colour::rgb_srgb_to_linear(pick(p)))
             .collect()
     };
+    let pixel_weights = weighting.table(&pixels.iter().map(|p| p.position).collect::<Vec<_>>());
     for fields in [fields.as_slice(), &moving] {
         let layout = Layout::new(fields, 3);
         let mut base = truth.clone();
@@ -158,7 +160,7 @@ fn the_jacobian_matches_central_differences() {
         let mut problem = sine_problem(&obs, layout, base, false, None);
         problem.photometric = Some(tcf::fit::problem::Photometric {
             samples: &pixels,
-            weights: weighting.table(&pixels.iter().map(|p| p.position).collect::<Vec<_>>()),
+            weights: &pixel_weights,
             colour1: palette(|p| p.colour1),
             colour2: palette(|p| p.colour2),
             scale: 0.05,
@@ -249,6 +251,96 @@ fn the_jacobian_of_a_set_of_several_texture_ids_matches_central_differences() {
         }
         assert!(worst < 1e-6, "{levels:?}: {worst}");
     }
+}
+
+#[test]
+fn the_far_field_gives_the_exact_residuals_and_a_jacobian_of_the_k_nearest() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let dataset = Dataset::load(&data).unwrap();
+    let truth = dataset.truth.clone().unwrap();
+    let settings = SamplingSettings {
+        spacing_px: 4.0,
+        max_view_angle_deg: 75.0,
+    };
+    let observations = |nearest: usize| {
+        Observations::new(&dataset, &Weighting::of_set(&truth, nearest), &settings)
+    };
+    let (all, two) = (observations(0), observations(2));
+    assert!(two.direction_weights.neglected_measured_mean > 0.01);
+    let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
+    let mut base = truth.clone();
+    for p in &mut base.control_points {
+        p.rotation[1] += 7.0;
+        p.scale[0] *= 1.05;
+    }
+    let start = layout.pack(&base);
+    let problem = |obs, far: bool| {
+        let mut p = sine_problem(obs, layout.clone(), base.clone(), true, Some(Levels::Crest));
+        p.nearest = if std::ptr::eq(obs, &all) { 0 } else { 2 };
+        if far { p.with_far_field() } else { p }
+    };
+    let (exact, truncated, far) = (
+        problem(&all, false),
+        problem(&two, false),
+        problem(&two, true),
+    );
+    assert!(
+        problem(&all, true).far_field.is_none(),
+        "nothing left out, no far field"
+    );
+    let residuals = |p: &GeometricProblem, x: &nalgebra::DVector<f64>| p.jacobian(x).0;
+    // At the start the far field makes the residuals the exact model's.
+    let r = residuals(&exact, &start);
+    let scale = r.amax();
+    assert!((residuals(&far, &start) - &r).amax() < 1e-9 * scale);
+    let off = (residuals(&truncated, &start) - &r).amax();
+    assert!(off > 1e-3 * scale, "{off}");
+    // A step away, still far closer than the K nearest alone.
+    let mut moved = start.clone();
+    for j in 0..3 {
+        moved[j * layout.per_point() + 2] += 0.03;
+    }
+    let r = residuals(&exact, &moved);
+    let far_off = (residuals(&far, &moved) - &r).amax();
+    let truncated_off = (residuals(&truncated, &moved) - &r).amax();
+    assert!(far_off < 0.1 * truncated_off, "{far_off} {truncated_off}");
+    // The far field is held: the Jacobian is its residuals' own, the K nearest's columns.
+    let (r, j) = far.jacobian(&moved);
+    let h = 1e-6;
+    for k in 0..moved.len() {
+        let (mut plus, mut minus) = (moved.clone(), moved.clone());
+        plus[k] += h;
+        minus[k] -= h;
+        let column = (residuals(&far, &plus) - residuals(&far, &minus)) / (2.0 * h);
+        let error = (&column - j.column(k)).amax();
+        assert!(error < 1e-5 * column.amax().max(1.0), "{k}: {error}");
+    }
+    assert_eq!(r.len(), j.nrows());
+}
+
+#[test]
+fn the_k_nearest_with_their_far_field_fit_as_closely_as_every_weight() {
+    let fit = |nearest: u32| {
+        let project = format!(
+            r#"{{"fit": ["rotation", "scale", "colour1", "colour2"], "solver": {{"nearest": {nearest}}}}}"#
+        );
+        let (truth, fitted, summary) = round_trip(SINE, &project);
+        (median(&axis_errors(&truth, &fitted)), summary)
+    };
+    let (exact, _) = fit(0);
+    let (two, summary) = fit(2);
+    assert_eq!(summary["observations"]["nearest"], 2);
+    assert!(
+        summary["observations"]["neglected_weight"]["measured_mean"]
+            .as_f64()
+            .unwrap()
+            > 0.01
+    );
+    eprintln!("exact {exact}, two {two}");
+    assert!(two < 1.5 * exact + 0.01, "{two}° against {exact}°");
 }
 
 #[test]

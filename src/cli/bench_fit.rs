@@ -80,6 +80,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         photometric: None,
         nearest: 0,
         ties: Vec::new(),
+        far_field: None,
     };
     let start_cost = crate::fit::lm::NormalEquations::cost(&problem, &x0)
         .map_err(|e| Error::Failed(e.to_string()))?;

@@ -810,7 +810,9 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         photometric: None,
         nearest: solver.nearest as usize,
         ties: Vec::new(),
-    };
+        far_field: None,
+    }
+    .with_far_field();
     let x = problem.start.clone();
     let model_directions = problem.model_directions(&x);
     let directions = problem.direction_angles(&model_directions);
@@ -873,13 +875,14 @@ impl Pixels {
     ) -> GeometricProblem<'a> {
         problem.photometric = Some(problem::Photometric {
             samples: &self.samples,
-            weights: self.table.clone(),
+            weights: &self.table,
             colour1: palette.0,
             colour2: palette.1,
             scale: self.scale,
             weight,
         });
-        problem
+        // The far field again, now with the pixels.
+        problem.with_far_field()
     }
 }
 
@@ -1088,7 +1091,9 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             photometric: None,
             nearest: solver.nearest as usize,
             ties: ties.clone(),
+            far_field: None,
         }
+        .with_far_field()
     };
     let points = set.control_points.len();
     if has(FitField::Rotation) && solver.global_start {

@@ -327,7 +327,7 @@ pub struct Photometric<'a> {
     /// The pixels.
     pub samples: &'a [ColourSample],
     /// The control points' weights at each pixel's surface point.
-    pub weights: WeightTable,
+    pub weights: &'a WeightTable,
     /// colour1 of every control point, linear.
     pub colour1: Vec<[f64; 3]>,
     /// colour2 of every control point, linear.
@@ -367,6 +367,56 @@ pub struct GeometricProblem<'a> {
     /// Pairs of coincident control points: no observation can tell them apart, so every
     /// parameter of the one is tied to the same of the other (weight [`TIE_WEIGHT`]).
     pub ties: Vec<(usize, usize)>,
+    /// What the K nearest control points leave out at each sample, held through the stage
+    /// ([`GeometricProblem::with_far_field`]; `None`: the K nearest alone, renormalised).
+    pub far_field: Option<FarField>,
+}
+
+/// What keeping only the K nearest control points leaves out at each sample: the
+/// attributes interpolated with every point's weight (SPEC §3.2) less those of the K
+/// nearest renormalised, and for stroke samples the same of their gradients, at one set
+/// of parameters. Added to the truncated interpolation, it makes the residuals the exact
+/// model's there; as the parameters move, only the K nearest move them, so a stage that
+/// starts near its end (each stage starts where the last ended) ends near the exact
+/// model's minimum instead of the truncated model's.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FarField {
+    /// Per direction sample: values and gradients (per mesh unit).
+    pub directions: Vec<([f64; LOCAL], [DVec3; LOCAL])>,
+    /// Per level sample.
+    pub levels: Vec<([f64; LOCAL], [DVec3; LOCAL])>,
+    /// Per pixel of the photometric residuals: values (a pixel's residual has no gradient).
+    pub pixels: Vec<[f64; LOCAL]>,
+}
+
+/// A sample's share of the far field: attribute values and, for stroke samples, gradients.
+type Correction<'c> = Option<(&'c [f64; LOCAL], Option<&'c [DVec3; LOCAL]>)>;
+
+/// The local attributes (offset, rotation in radians, scale, turbulence) of the TCF's
+/// interpolated ones.
+fn local_values(attributes: &crate::tcf::Attributes) -> [f64; LOCAL] {
+    let frame = attributes.frame();
+    let mut out = [0.0; LOCAL];
+    for i in 0..3 {
+        out[index::OFFSET + i] = frame.offset[i];
+        out[index::ROTATION + i] = frame.rotation[i];
+        out[index::SCALE + i] = frame.scale[i];
+    }
+    out[index::TURBULENCE] = attributes.turbulence();
+    out
+}
+
+/// The world gradients of the local attributes, from the TCF's.
+fn local_gradients(gradients: &crate::tcf::AttributeGradients) -> [DVec3; LOCAL] {
+    let frame = gradients.frame();
+    let mut out = [DVec3::ZERO; LOCAL];
+    for i in 0..3 {
+        out[index::OFFSET + i] = frame.offset.row(i);
+        out[index::ROTATION + i] = frame.rotation.row(i);
+        out[index::SCALE + i] = frame.scale.row(i);
+    }
+    out[index::TURBULENCE] = gradients.turbulence();
+    out
 }
 
 /// Weight of the ties between coincident control points, per squared radian, squared
@@ -435,7 +485,81 @@ impl GeometricProblem<'_> {
             photometric: None,
             nearest: self.nearest,
             ties: of_j(&self.ties),
+            far_field: None,
         }
+    }
+
+    /// This problem with the far field of its K nearest control points at its start
+    /// ([`FarField`]); unchanged when every point's weight is kept, when positions are
+    /// fitted (the tables then move with them) or when several texture ids blend.
+    pub fn with_far_field(mut self) -> Self {
+        let points = self.base.control_points.len();
+        if self.nearest == 0
+            || self.nearest >= points
+            || self.layout.moves_positions()
+            || self.textures.ids.len() > 1
+        {
+            return self;
+        }
+        let tcf = crate::tcf::Tcf::new(&self.base, self.params);
+        let (attributes, _) = point_attributes(&self.base, &self.layout);
+        let held = !self.settings.exact_phase_gradient;
+        let strokes = |samples: &[super::observations::Sample], table: &WeightTable| {
+            samples
+                .par_iter()
+                .enumerate()
+                .map_init(crate::tcf::Scratch::default, |scratch, (i, sample)| {
+                    let (exact, gradients) = tcf.attributes_with_gradient(sample.position, scratch);
+                    let (exact, gradients) = (local_values(&exact), local_gradients(&gradients));
+                    let (a, ga) = self.interpolate(&attributes, table.row(i), None);
+                    let values = std::array::from_fn(|l| exact[l] - a[l]);
+                    let slopes = std::array::from_fn(|l| {
+                        if held {
+                            DVec3::ZERO
+                        } else {
+                            gradients[l] - ga[l]
+                        }
+                    });
+                    (values, slopes)
+                })
+                .collect()
+        };
+        let obs = self.observations;
+        let pixels = self.photometric.as_ref().map_or(Vec::new(), |photometric| {
+            photometric
+                .samples
+                .par_iter()
+                .enumerate()
+                .map_init(crate::tcf::Scratch::default, |scratch, (i, sample)| {
+                    let exact = local_values(&tcf.attributes(sample.position, scratch));
+                    let (a, _) = self.interpolate(&attributes, photometric.weights.row(i), None);
+                    std::array::from_fn(|l| exact[l] - a[l])
+                })
+                .collect()
+        });
+        self.far_field = Some(FarField {
+            directions: strokes(&obs.directions, &obs.direction_weights),
+            levels: strokes(&obs.levels, &obs.level_weights),
+            pixels,
+        });
+        self
+    }
+
+    /// Direction sample `i`'s share of the far field.
+    fn direction_correction(&self, i: usize) -> Correction<'_> {
+        let far = self.far_field.as_ref()?.directions.get(i)?;
+        Some((&far.0, Some(&far.1)))
+    }
+
+    /// Level sample `i`'s share of the far field.
+    fn level_correction(&self, i: usize) -> Correction<'_> {
+        let far = self.far_field.as_ref()?.levels.get(i)?;
+        Some((&far.0, Some(&far.1)))
+    }
+
+    /// Pixel `i`'s share of the far field.
+    fn pixel_correction(&self, i: usize) -> Correction<'_> {
+        Some((self.far_field.as_ref()?.pixels.get(i)?, None))
     }
 
     /// The set at parameters `x`.
@@ -452,7 +576,7 @@ impl GeometricProblem<'_> {
             return Tables {
                 directions: Cow::Borrowed(&obs.direction_weights),
                 levels: Cow::Borrowed(&obs.level_weights),
-                pixels: self.photometric.as_ref().map(|p| Cow::Borrowed(&p.weights)),
+                pixels: self.photometric.as_ref().map(|p| Cow::Borrowed(p.weights)),
             };
         }
         let weighting = Weighting::of_set(set, self.nearest);
@@ -489,7 +613,7 @@ impl GeometricProblem<'_> {
         let held = !self.settings.exact_phase_gradient;
         // For positions: the interpolated attributes, Σ w ∇ln f and Σ ∂φ/∂A ∇A.
         let moving = log.map(|log| {
-            let (a, ga) = self.interpolate(attributes, row);
+            let (a, ga) = self.interpolate(attributes, row, None);
             let mean = log
                 .0
                 .iter()
@@ -551,11 +675,18 @@ impl GeometricProblem<'_> {
 
     /// The local attributes at a sample whose weight row is `row`, and their world
     /// gradients (zero when the attributes are held for `∇φ`).
-    fn interpolate(&self, attributes: &[[f64; LOCAL]], row: Row) -> ([f64; LOCAL], [DVec3; LOCAL]) {
+    fn interpolate(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        row: Row,
+        correction: Correction,
+    ) -> ([f64; LOCAL], [DVec3; LOCAL]) {
         let (points, w, gw) = row;
         let held = !self.settings.exact_phase_gradient;
-        let mut a = [0.0; LOCAL];
-        let mut ga = [DVec3::ZERO; LOCAL];
+        let (mut a, mut ga) = match correction {
+            None => ([0.0; LOCAL], [DVec3::ZERO; LOCAL]),
+            Some((values, gradients)) => (*values, gradients.copied().unwrap_or_default()),
+        };
         for ((&j, w), gw) in points.iter().zip(w).zip(gw) {
             let point = &attributes[j as usize];
             for l in 0..LOCAL {
@@ -576,12 +707,13 @@ impl GeometricProblem<'_> {
         attributes: &[[f64; LOCAL]],
         position: DVec3,
         row: Row,
+        correction: Correction,
         with_jacobian: bool,
     ) -> LocalDerivatives {
         if with_jacobian {
-            return self.local(attributes, position, row);
+            return self.local(attributes, position, row, correction);
         }
-        let (a, ga) = self.interpolate(attributes, row);
+        let (a, ga) = self.interpolate(attributes, row, correction);
         let (blend, ids) = self
             .textures
             .blend(row, !self.settings.exact_phase_gradient);
@@ -604,8 +736,14 @@ impl GeometricProblem<'_> {
     }
 
     /// Local derivatives at a surface point whose weight row is `row`.
-    fn local(&self, attributes: &[[f64; LOCAL]], position: DVec3, row: Row) -> LocalDerivatives {
-        let (a, ga) = self.interpolate(attributes, row);
+    fn local(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        position: DVec3,
+        row: Row,
+        correction: Correction,
+    ) -> LocalDerivatives {
+        let (a, ga) = self.interpolate(attributes, row, correction);
         let (blend, ids) = self
             .textures
             .blend(row, !self.settings.exact_phase_gradient);
@@ -631,7 +769,13 @@ impl GeometricProblem<'_> {
         if s.directions {
             blocks.par_extend(obs.directions.par_iter().enumerate().map(|(i, sample)| {
                 let row = tables.directions.row(i);
-                let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
+                let l = self.evaluate(
+                    &attributes,
+                    sample.position,
+                    row,
+                    self.direction_correction(i),
+                    with_jacobian,
+                );
                 let mut rows = Rows::default();
                 if l.phase.is_none() {
                     return rows;
@@ -718,7 +862,13 @@ impl GeometricProblem<'_> {
                 for i in range {
                     let sample = &obs.levels[i];
                     let row = tables.levels.row(i);
-                    let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
+                    let l = self.evaluate(
+                        &attributes,
+                        sample.position,
+                        row,
+                        self.level_correction(i),
+                        with_jacobian,
+                    );
                     let Some(phi) = l.phase else { continue };
                     let [ga, gb] = sample.image_gradient_rows;
                     let image_gradient =
@@ -815,7 +965,13 @@ impl GeometricProblem<'_> {
                     .enumerate()
                     .map(|(i, sample)| {
                         let row = table.row(i);
-                        let l = self.evaluate(&attributes, sample.position, row, with_jacobian);
+                        let l = self.evaluate(
+                            &attributes,
+                            sample.position,
+                            row,
+                            self.pixel_correction(i),
+                            with_jacobian,
+                        );
                         let log = table.log_row(i);
                         let columns = with_jacobian
                             .then(|| self.columns(&attributes, &factors, row, log, &l));
@@ -994,8 +1150,13 @@ impl GeometricProblem<'_> {
                 .clone()
                 .filter_map(|i| {
                     let sample = &obs.levels[i];
-                    let l =
-                        self.evaluate(&attributes, sample.position, tables.levels.row(i), false);
+                    let l = self.evaluate(
+                        &attributes,
+                        sample.position,
+                        tables.levels.row(i),
+                        self.level_correction(i),
+                        false,
+                    );
                     let g = DVec2::new(
                         sample.image_gradient_rows[0].dot(l.phase_gradient),
                         sample.image_gradient_rows[1].dot(l.phase_gradient),
@@ -1035,6 +1196,7 @@ impl GeometricProblem<'_> {
                     &attributes,
                     sample.position,
                     tables.directions.row(i),
+                    self.direction_correction(i),
                     false,
                 );
                 l.phase?;

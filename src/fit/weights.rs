@@ -14,7 +14,8 @@
 //! With K nearest, the weight left out at a sample is at most `E / (S + E)`, S the kept
 //! `Σ f`, `E = (N − K) f_{K+1}` (no left-out point is nearer than the (K+1)-th): the table
 //! keeps the largest and the mean of that bound over its samples, and the weight left out
-//! as computed exactly at a thousand of them.
+//! as computed exactly at a thousand of them. The fit adds what they leave out back, held
+//! through each stage ([`super::problem::FarField`]).
 
 use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
