@@ -455,6 +455,18 @@ fn median(v: &[f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// Runs `tcf fit --quiet` on `data` into `out`, which must succeed; returns the summary.
+fn fit_quietly(data: &Path, out: &Path) -> serde_json::Value {
+    let o = Command::new(TCF)
+        .args(["fit", "--quiet", "-o"])
+        .arg(out)
+        .arg(data)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
 /// Simulates the sphere scene with `controls` and `project`, fits it with `tcf fit`, and
 /// returns the truth, the fitted set and the summary.
 fn round_trip(
@@ -564,15 +576,7 @@ fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
     );
 
     let out = dir.path().join("fit");
-    let o = Command::new(TCF)
-        .args(["fit", "--quiet", "-o"])
-        .arg(&out)
-        .arg(&data)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = fit_quietly(&data, &out);
     let observations = &summary["observations"];
     assert_eq!(observations["colour_stride_px"], 11);
     assert!(observations["colour_samples"].as_u64().unwrap() <= 2000);
@@ -1008,13 +1012,7 @@ fn positions_placed_off_by_a_tenth_of_a_radius_are_fitted_when_asked() {
         value["fit"] = serde_json::from_str(fields).unwrap();
         std::fs::write(&project, value.to_string()).unwrap();
         let out = dir.path().join("fit");
-        let o = Command::new(TCF)
-            .args(["fit", "--quiet", "-o"])
-            .arg(&out)
-            .arg(&data)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        fit_quietly(&data, &out);
         tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap()
     };
     let moved = fit(r#"["rotation", "scale", "colour1", "colour2", "position"]"#);

@@ -223,6 +223,15 @@ impl<'a> Renderer<'a> {
     }
 }
 
+/// The rays through the centres of row `y`'s `w` pixels (`None` where the camera has none).
+fn centre_rays(camera: &PosedCamera, y: usize, w: usize) -> impl Iterator<Item = Option<Ray>> + '_ {
+    (0..w).map(move |x| {
+        camera
+            .ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
+            .map(|(origin, direction)| Ray::new(origin, direction))
+    })
+}
+
 impl Renderer<'_> {
     /// Per pixel of one camera, row-major, whether the ray through its centre meets the
     /// mesh: the `depth.is_some()` of [`Renderer::auxiliary`] without its buffers.
@@ -235,14 +244,7 @@ impl Renderer<'_> {
         hits.par_chunks_mut(w)
             .enumerate()
             .for_each_init(RowRays::default, |row_rays, (y, row)| {
-                row_rays.cast(
-                    self.bvh,
-                    (0..w).map(|x| {
-                        camera
-                            .ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
-                            .map(|(origin, direction)| Ray::new(origin, direction))
-                    }),
-                );
+                row_rays.cast(self.bvh, centre_rays(camera, y, w));
                 for (pixel, (ray, hit)) in row.iter_mut().zip(row_rays.results()) {
                     *pixel = ray.is_some() && hit.is_some();
                 }
@@ -260,14 +262,7 @@ impl Renderer<'_> {
         pixels.par_chunks_mut(w).enumerate().for_each_init(
             || (Scratch::default(), RowRays::default()),
             |(scratch, row_rays), (y, row)| {
-                row_rays.cast(
-                    self.bvh,
-                    (0..w).map(|x| {
-                        camera
-                            .ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
-                            .map(|(origin, direction)| Ray::new(origin, direction))
-                    }),
-                );
+                row_rays.cast(self.bvh, centre_rays(camera, y, w));
                 for (pixel, (ray, hit)) in row.iter_mut().zip(row_rays.results()) {
                     let (Some(ray), Some(hit)) = (ray, hit) else {
                         continue;
