@@ -490,7 +490,8 @@ impl GeometricProblem<'_> {
     }
 
     /// This problem with the far field of its K nearest control points at its start
-    /// ([`FarField`]); unchanged when every point's weight is kept, when positions are
+    /// ([`FarField`]), for the pixels too if they are attached (call it again after
+    /// attaching them); unchanged when every point's weight is kept, when positions are
     /// fitted (the tables then move with them) or when several texture ids blend.
     pub fn with_far_field(mut self) -> Self {
         let points = self.base.control_points.len();
@@ -537,9 +538,18 @@ impl GeometricProblem<'_> {
                 })
                 .collect()
         });
+        // The strokes' share is the same at the same start: kept from a first call made
+        // before the pixels were attached.
+        let (directions, levels) = match self.far_field.clone() {
+            Some(far) => (far.directions, far.levels),
+            None => (
+                strokes(&obs.directions, &obs.direction_weights),
+                strokes(&obs.levels, &obs.level_weights),
+            ),
+        };
         self.far_field = Some(FarField {
-            directions: strokes(&obs.directions, &obs.direction_weights),
-            levels: strokes(&obs.levels, &obs.level_weights),
+            directions,
+            levels,
             pixels,
         });
         self
