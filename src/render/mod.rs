@@ -258,34 +258,43 @@ impl Renderer<'_> {
             camera.intrinsics.width as usize,
             camera.intrinsics.height as usize,
         );
-        let mut pixels = vec![(None, DVec3::ZERO, None); w * h];
-        pixels.par_chunks_mut(w).enumerate().for_each_init(
-            || (Scratch::default(), RowRays::default()),
-            |(scratch, row_rays), (y, row)| {
-                row_rays.cast(self.bvh, centre_rays(camera, y, w));
-                for (pixel, (ray, hit)) in row.iter_mut().zip(row_rays.results()) {
-                    let (Some(ray), Some(hit)) = (ray, hit) else {
-                        continue;
-                    };
-                    let surface = surface_point(self.mesh, ray, hit);
-                    let depth = camera.pose.camera_from_world(surface.position).z;
-                    let phase = if with_phase {
-                        self.tcf
-                            .evaluate_with_gradient(surface.position, scratch)
-                            .phase
-                    } else {
-                        None
-                    };
-                    *pixel = (Some(depth), surface.shading_normal, phase);
-                }
-            },
+        let (mut depth, mut normal, mut phase) = (
+            vec![None; w * h],
+            vec![DVec3::ZERO; w * h],
+            vec![None; w * h],
         );
+        depth
+            .par_chunks_mut(w)
+            .zip(normal.par_chunks_mut(w))
+            .zip(phase.par_chunks_mut(w))
+            .enumerate()
+            .for_each_init(
+                || (Scratch::default(), RowRays::default()),
+                |(scratch, row_rays), (y, ((depths, normals), phases))| {
+                    row_rays.cast(self.bvh, centre_rays(camera, y, w));
+                    let pixels = depths.iter_mut().zip(normals.iter_mut()).zip(phases);
+                    for (((depth, normal), phase), (ray, hit)) in pixels.zip(row_rays.results()) {
+                        let (Some(ray), Some(hit)) = (ray, hit) else {
+                            continue;
+                        };
+                        let surface = surface_point(self.mesh, ray, hit);
+                        *depth = Some(camera.pose.camera_from_world(surface.position).z);
+                        *normal = surface.shading_normal;
+                        if with_phase {
+                            *phase = self
+                                .tcf
+                                .evaluate_with_gradient(surface.position, scratch)
+                                .phase;
+                        }
+                    }
+                },
+            );
         AuxiliaryBuffers {
             width: w as u32,
             height: h as u32,
-            depth: pixels.iter().map(|p| p.0).collect(),
-            normal: pixels.iter().map(|p| p.1).collect(),
-            phase: pixels.iter().map(|p| p.2).collect(),
+            depth,
+            normal,
+            phase,
         }
     }
 
