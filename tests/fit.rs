@@ -339,7 +339,6 @@ fn the_k_nearest_with_their_far_field_fit_as_closely_as_every_weight() {
             .unwrap()
             > 0.01
     );
-    eprintln!("exact {exact}, two {two}");
     assert!(two < 1.5 * exact + 0.01, "{two}° against {exact}°");
 }
 
@@ -496,26 +495,13 @@ fn round_trip_with_record(
     let data = dir.path().join("data");
     simulate(dir.path(), &data);
     let out = dir.path().join("fit");
-    let o = Command::new(TCF)
-        .arg("fit")
-        .arg(&data)
-        .arg("-o")
-        .arg(&out)
-        .arg("--quiet")
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = fit_quietly(&data, &out);
     let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
     let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
-    let read = |path: std::path::PathBuf| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-    };
-    (
-        truth,
-        fitted,
-        read(out.join("summary.json")),
-        read(data.join("simulation.json")),
-    )
+    let simulation =
+        serde_json::from_str(&std::fs::read_to_string(data.join("simulation.json")).unwrap())
+            .unwrap();
+    (truth, fitted, summary, simulation)
 }
 
 #[test]

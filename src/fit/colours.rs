@@ -50,36 +50,28 @@ pub struct ColourSample {
 /// `solver.max_colour_samples` points.
 pub fn colour_stride(dataset: &Dataset) -> u32 {
     let solver = &dataset.project.solver;
-    let grid_points = |stride: u32| -> u64 {
-        dataset
-            .photos
-            .iter()
-            .map(|photo| {
-                let (w, h) = (
-                    photo.camera.intrinsics.width,
-                    photo.camera.intrinsics.height,
-                );
-                u64::from(w.div_ceil(stride)) * u64::from(h.div_ceil(stride))
-            })
-            .sum()
-    };
     let budget = u64::from(solver.max_colour_samples);
     if budget == 0 {
         return solver.colour_stride_px;
     }
+    let sizes: Vec<(u32, u32)> = dataset
+        .photos
+        .iter()
+        .map(|p| (p.camera.intrinsics.width, p.camera.intrinsics.height))
+        .collect();
+    let grid_points = |stride: u32| -> u64 {
+        sizes
+            .iter()
+            .map(|&(w, h)| u64::from(w.div_ceil(stride)) * u64::from(h.div_ceil(stride)))
+            .sum()
+    };
     // No stride below √(pixels / budget) fits; past the largest side every photograph
     // is one grid point.
-    let pixels: f64 = dataset
-        .photos
+    let pixels: f64 = sizes
         .iter()
-        .map(|p| f64::from(p.camera.intrinsics.width) * f64::from(p.camera.intrinsics.height))
+        .map(|&(w, h)| f64::from(w) * f64::from(h))
         .sum();
-    let largest_side = dataset
-        .photos
-        .iter()
-        .map(|p| p.camera.intrinsics.width.max(p.camera.intrinsics.height))
-        .max()
-        .unwrap_or(1);
+    let largest_side = sizes.iter().map(|&(w, h)| w.max(h)).max().unwrap_or(1);
     let mut stride = solver
         .colour_stride_px
         .max(((pixels / budget as f64).sqrt() as u32).min(largest_side));

@@ -1073,31 +1073,36 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     } else {
         vec![full]
     };
+    // A stage's problem without the far field of the K nearest: the half-turn searches
+    // price each point on its own strokes (`GeometricProblem::around`), which drop it.
+    let search_problem =
+        |layout: Layout, base: &ControlSet, levels: Option<Levels>, octaves: u32| {
+            let start = layout.pack(base);
+            GeometricProblem {
+                observations: &observations,
+                layout,
+                base: base.clone(),
+                textures: textures.clone(),
+                params: crate::texture::PatternParams {
+                    octaves,
+                    ..project.pattern
+                },
+                turbulence_on: turbulence_on && octaves > 0,
+                settings: geometric_settings(project, levels, crest),
+                start,
+                neighbours: neighbours.clone(),
+                photometric: None,
+                nearest: solver.nearest as usize,
+                ties: ties.clone(),
+                far_field: None,
+            }
+        };
     let make_problem = |layout: Layout, base: &ControlSet, levels: Option<Levels>, octaves: u32| {
-        let start = layout.pack(base);
-        GeometricProblem {
-            observations: &observations,
-            layout,
-            base: base.clone(),
-            textures: textures.clone(),
-            params: crate::texture::PatternParams {
-                octaves,
-                ..project.pattern
-            },
-            turbulence_on: turbulence_on && octaves > 0,
-            settings: geometric_settings(project, levels, crest),
-            start,
-            neighbours: neighbours.clone(),
-            photometric: None,
-            nearest: solver.nearest as usize,
-            ties: ties.clone(),
-            far_field: None,
-        }
-        .with_far_field()
+        search_problem(layout, base, levels, octaves).with_far_field()
     };
     let points = set.control_points.len();
     if has(FitField::Rotation) && solver.global_start {
-        let problem = make_problem(
+        let problem = search_problem(
             Layout::for_textures(&[FitField::Rotation], points, &ids),
             &set,
             Some(Levels::Free),
@@ -1111,7 +1116,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             &normal_candidates,
         ));
         if let Some((start, candidates)) = &mut second_start {
-            let problem = make_problem(
+            let problem = search_problem(
                 Layout::for_textures(&[FitField::Rotation], points, &ids),
                 start,
                 Some(Levels::Free),

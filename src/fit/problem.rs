@@ -502,6 +502,9 @@ impl GeometricProblem<'_> {
         {
             return self;
         }
+        // The strokes' share is the same at the same start: kept from a first call made
+        // before the pixels were attached.
+        let kept = self.far_field.take();
         let tcf = crate::tcf::Tcf::new(&self.base, self.params);
         let (attributes, _) = point_attributes(&self.base, &self.layout);
         let held = !self.settings.exact_phase_gradient;
@@ -538,9 +541,7 @@ impl GeometricProblem<'_> {
                 })
                 .collect()
         });
-        // The strokes' share is the same at the same start: kept from a first call made
-        // before the pixels were attached.
-        let (directions, levels) = match self.far_field.clone() {
+        let (directions, levels) = match kept {
             Some(far) => (far.directions, far.levels),
             None => (
                 strokes(&obs.directions, &obs.direction_weights),

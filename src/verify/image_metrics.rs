@@ -215,8 +215,10 @@ fn ssim_sum(photo: &[u8], render: &[u8], width: usize, height: usize, mask: &[bo
             // beyond them (zero beyond the image's edges).
             let (h0, h1) = (y0.saturating_sub(r), (y1 + r).min(height));
             let mut along_rows = vec![[0.0; 6]; (h1 - h0) * width];
+            let mut row = Vec::with_capacity(width);
             for y in h0..h1 {
-                let row: Vec<[f64; 6]> = (0..width).map(|x| planes(y * width + x)).collect();
+                row.clear();
+                row.extend((0..width).map(|x| planes(y * width + x)));
                 for x in 0..width {
                     let mut sum = [0.0; 6];
                     for (k, weight) in kernel.iter().enumerate() {
