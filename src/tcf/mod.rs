@@ -346,7 +346,10 @@ impl Tcf {
         scratch: &mut Scratch,
         out: &mut [Attributes],
     ) {
-        let p = [0, 1, 2].map(|axis| points.map(|q| q[axis]));
+        let mut p = [[0.0; LANES]; 3];
+        for (l, q) in points.iter().enumerate() {
+            (p[0][l], p[1][l], p[2][l]) = (q.x, q.y, q.z);
+        }
         let (xs, ys, zs) = self.kernel.coordinates();
         let s = self.kernel.inv_radius2();
         let power = match self.kernel.integer_order() {

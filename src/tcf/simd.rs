@@ -10,6 +10,7 @@
 #![allow(unsafe_code)]
 
 use multiversion::multiversion;
+use multiversion::target::match_target;
 
 use super::{Attributes, MAX_ATTRIBUTES};
 
@@ -75,45 +76,77 @@ const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
 /// The rest of ln 2 after [`LN2_HI`].
 const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 
-/// `1 + z/3 + z²/5 + … + z¹⁰/21`, highest power first: `2s · Σ` is `ln((1+s)/(1−s))`.
-const ATANH_SERIES: [f64; 11] = [
-    1.0 / 21.0,
-    1.0 / 19.0,
-    1.0 / 17.0,
-    1.0 / 15.0,
-    1.0 / 13.0,
-    1.0 / 11.0,
-    1.0 / 9.0,
-    1.0 / 7.0,
-    1.0 / 5.0,
-    1.0 / 3.0,
-    1.0,
+/// `Lg1 + Lg2·z + … + Lg7·z⁶`, lowest power first: fdlibm's minimax coefficients
+/// (`e_log.c`), with which `R = z · (Lg1 + …)` approximates
+/// `ln((1+s)/(1−s)) − 2s` over s (z = s²) to 2^-58.45 for |s| ≤ 0.1716.
+const LOG_SERIES: [f64; 7] = [
+    6.666_666_666_666_735e-1,
+    3.999_999_999_940_942e-1,
+    2.857_142_874_366_239e-1,
+    2.222_219_843_214_978_4e-1,
+    1.818_357_216_161_805e-1,
+    1.531_383_769_920_937_3e-1,
+    1.479_819_860_511_658_6e-1,
 ];
 
-/// `Σ_{j≤13} r^j / j!`, highest power first.
+/// `Σ_{j≤13} r^j / j!`, lowest power first.
 const EXP_SERIES: [f64; 14] = [
-    1.0 / 6_227_020_800.0,
-    1.0 / 479_001_600.0,
-    1.0 / 39_916_800.0,
-    1.0 / 3_628_800.0,
-    1.0 / 362_880.0,
-    1.0 / 40_320.0,
-    1.0 / 5_040.0,
-    1.0 / 720.0,
-    1.0 / 120.0,
-    1.0 / 24.0,
-    1.0 / 6.0,
+    1.0,
+    1.0,
     1.0 / 2.0,
-    1.0,
-    1.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5_040.0,
+    1.0 / 40_320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 6_227_020_800.0,
 ];
 
-/// A polynomial by Horner's rule, coefficients from the highest power down, one fused
-/// multiply-add a step (on a processor without FMA, the baseline version pays for a
-/// software `fma` instead).
+/// A polynomial by Estrin's scheme, coefficients `c` from the lowest power up: neighbouring
+/// terms paired by one fused multiply-add each, the pairs paired with x², then with x⁴.
+/// The same operations as Horner's rule give or take three products, in a chain of four
+/// steps instead of N, so that the vectorised loops calling it are not held up by the
+/// latency of each step (on a processor without FMA, the baseline version pays for a
+/// software `fma` instead). Written out for 2 ≤ N ≤ 16; the tests of N are constants, so
+/// no step is compiled for coefficients that do not exist.
 #[inline(always)]
-fn horner(x: f64, coefficients: &[f64]) -> f64 {
-    coefficients.iter().fold(0.0, |acc, c| acc.mul_add(x, *c))
+fn estrin<const N: usize>(x: f64, c: &[f64; N]) -> f64 {
+    const { assert!(N >= 2 && N <= 16) };
+    let pair = |j: usize| {
+        if j + 1 < N {
+            c[j + 1].mul_add(x, c[j])
+        } else {
+            c[j]
+        }
+    };
+    let x2 = x * x;
+    let quad = |j: usize| {
+        if j + 2 < N {
+            pair(j + 2).mul_add(x2, pair(j))
+        } else {
+            pair(j)
+        }
+    };
+    let x4 = x2 * x2;
+    let low = if N > 4 {
+        quad(4).mul_add(x4, quad(0))
+    } else {
+        quad(0)
+    };
+    if N <= 8 {
+        return low;
+    }
+    let high = if N > 12 {
+        quad(12).mul_add(x4, quad(8))
+    } else {
+        quad(8)
+    };
+    high.mul_add(x4 * x4, low)
 }
 
 /// Natural logarithm without branches, so loops calling it vectorise: ln 0 = −∞,
@@ -132,11 +165,14 @@ pub fn ln(x: f64) -> f64 {
     let big = m > std::f64::consts::SQRT_2;
     m = if big { 0.5 * m } else { m };
     let e = exponent + if big { 1.0 } else { 0.0 } - if subnormal { 54.0 } else { 0.0 };
-    // ln m = 2 atanh s = 2s (1 + s²/3 + s⁴/5 + …), |s| ≤ 0.1716: terms to s²⁰ leave < 1e-19.
-    let s = (m - 1.0) / (m + 1.0);
+    // As fdlibm: with f = m − 1 (exact) and s = f / (2 + f), ln m = 2 atanh s = 2s + R(s²)
+    // (|s| ≤ 0.1716), written f − (f²/2 − s (f²/2 + R)) so that f, exact, carries the most.
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
     let z = s * s;
-    let series = horner(z, &ATANH_SERIES);
-    let ln_m = 2.0 * s * series;
+    let r = z * estrin(z, &LOG_SERIES);
+    let half_f2 = 0.5 * f * f;
+    let ln_m = f - (half_f2 - s * (half_f2 + r));
     let result = e * LN2_HI + (ln_m + e * LN2_LO);
     if x == 0.0 {
         f64::NEG_INFINITY
@@ -159,7 +195,7 @@ pub fn exp(x: f64) -> f64 {
     let n = shifted - ROUND; // round(x / ln 2), as a float
     let r = (clamped - n * LN2_HI) - n * LN2_LO; // |r| ≤ ½ ln 2
     // e^r by its Taylor series to r¹³: the remainder is below 1.2e-17 for |r| ≤ 0.347.
-    let p = horner(r, &EXP_SERIES);
+    let p = estrin(r, &EXP_SERIES);
     // 2^n as 2^n1 · 2^n2 (each in [−538, 512], so always a normal number), from the integer
     // in the low bits of `shifted`: p·2^n1 is exact and the last product rounds once.
     let n_int = (shifted.to_bits() as i64).wrapping_sub(ROUND.to_bits() as i64);
@@ -274,7 +310,129 @@ pub fn lane_real_powers(
         }
     }
     for v in q.iter_mut() {
-        *v = exp(k * ln(*v));
+        *v = k * ln(*v);
+    }
+    for v in q.iter_mut() {
+        *v = exp(*v);
+    }
+}
+
+/// Per lane l of the sums `acc[k][l]` (attribute k), `out[l]` gets the attributes
+/// `acc[k][l] · inverse[l] + base[k]` (one fused multiply-add), those past `W` (or past
+/// [`MAX_ATTRIBUTES`]) `base`'s; as many lanes as `out` holds, at most [`LANES`].
+#[inline(always)]
+fn store_lanes<const W: usize>(
+    acc: &[[f64; LANES]; W],
+    inverse: &[f64; LANES],
+    base: &[f64; MAX_ATTRIBUTES],
+    out: &mut [Attributes],
+) {
+    let width = MAX_ATTRIBUTES.min(W);
+    for (l, attributes) in out.iter_mut().enumerate().take(LANES) {
+        let values = &mut attributes.values;
+        for k in 0..width {
+            values[k] = acc[k][l].mul_add(inverse[l], base[k]);
+        }
+        values[width..].copy_from_slice(&base[width..]);
+    }
+}
+
+/// [`store_lanes`] with AVX-512: the sums of 8 attributes for the 8 lanes are one 8 × 8
+/// block of registers, transposed by 24 shuffles, so that each lane's attributes leave in
+/// one vector store. The compiler's version of the loop instead gathers each lane's
+/// attributes from memory, which at few control points took two thirds of the kernel.
+#[cfg(target_arch = "x86_64")]
+mod x86_avx512 {
+    use std::arch::x86_64::{
+        __m512d, __m512i, _mm512_fmadd_pd, _mm512_loadu_pd, _mm512_mask_storeu_pd,
+        _mm512_permutex2var_pd, _mm512_set_epi64, _mm512_set1_pd, _mm512_shuffle_f64x2,
+        _mm512_storeu_pd, _mm512_unpackhi_pd, _mm512_unpacklo_pd,
+    };
+
+    use super::{Attributes, LANES, MAX_ATTRIBUTES};
+
+    /// Rows `rows[k]` (8 lanes each) as columns: `result[l][k] = rows[k][l]`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn transpose(rows: [__m512d; 8]) -> [__m512d; 8] {
+        // Pairs of rows interleaved: (r0[0], r1[0], r0[2], r1[2], …) and the odd lanes.
+        let a: [__m512d; 8] = std::array::from_fn(|i| {
+            let (x, y) = (rows[i & !1], rows[i | 1]);
+            if i % 2 == 0 {
+                _mm512_unpacklo_pd(x, y)
+            } else {
+                _mm512_unpackhi_pd(x, y)
+            }
+        });
+        // Quadruples: lanes {0, 4} of rows 0–3 from a[0] and a[2], {2, 6} likewise, and so on.
+        let low: __m512i = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0);
+        let high: __m512i = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+        let pick = |x: __m512d, y: __m512d, even: bool| {
+            _mm512_permutex2var_pd(x, if even { low } else { high }, y)
+        };
+        // b[0]: lanes 0 and 4 of rows 0–3; b[1]: lanes 2, 6; b[2]: 1, 5; b[3]: 3, 7; then
+        // the same for rows 4–7.
+        let b = [
+            pick(a[0], a[2], true),
+            pick(a[0], a[2], false),
+            pick(a[1], a[3], true),
+            pick(a[1], a[3], false),
+            pick(a[4], a[6], true),
+            pick(a[4], a[6], false),
+            pick(a[5], a[7], true),
+            pick(a[5], a[7], false),
+        ];
+        // Lane l: the half of b for rows 0–3 beside the half for rows 4–7.
+        let lower = |i: usize| _mm512_shuffle_f64x2::<0b01_00_01_00>(b[i], b[i + 4]);
+        let upper = |i: usize| _mm512_shuffle_f64x2::<0b11_10_11_10>(b[i], b[i + 4]);
+        [
+            lower(0),
+            lower(2),
+            lower(1),
+            lower(3),
+            upper(0),
+            upper(2),
+            upper(1),
+            upper(3),
+        ]
+    }
+
+    /// [`super::store_lanes`], bit for bit.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub fn store_lanes<const W: usize>(
+        acc: &[[f64; LANES]; W],
+        inverse: &[f64; LANES],
+        base: &[f64; MAX_ATTRIBUTES],
+        out: &mut [Attributes],
+    ) {
+        let width = MAX_ATTRIBUTES.min(W);
+        let lanes = out.len().min(LANES);
+        // SAFETY: `inverse` holds 8 values.
+        let inverse = unsafe { _mm512_loadu_pd(inverse.as_ptr()) };
+        for block in 0..width.div_ceil(8) {
+            let rows: [__m512d; 8] = std::array::from_fn(|i| {
+                let k = (8 * block + i).min(W - 1);
+                // SAFETY: `acc[k]` holds 8 values.
+                let sums = unsafe { _mm512_loadu_pd(acc[k].as_ptr()) };
+                _mm512_fmadd_pd(sums, inverse, _mm512_set1_pd(base[k.min(width - 1)]))
+            });
+            let columns = transpose(rows);
+            let count = (width - 8 * block).min(8);
+            for (l, column) in columns.into_iter().enumerate().take(lanes) {
+                let target = out[l].values[8 * block..].as_mut_ptr();
+                if count == 8 {
+                    // SAFETY: `values` holds 8 more from `8 · block` (`8 · block + 8 ≤ width`).
+                    unsafe { _mm512_storeu_pd(target, column) };
+                } else {
+                    // SAFETY: the mask writes the `count` values `values` still holds.
+                    unsafe { _mm512_mask_storeu_pd(target, (1u8 << count) - 1, column) };
+                }
+            }
+        }
+        for attributes in out.iter_mut().take(lanes) {
+            attributes.values[width..].copy_from_slice(&base[width..]);
+        }
     }
 }
 
@@ -347,27 +505,29 @@ macro_rules! lanes {
             out: &mut [Attributes],
         ) -> [f64; LANES] {
             let c = (xs, ys, zs);
-            let (acc, total) = match power {
-                Power::Integer(2) => $sums(p, c, inv_radius2, rows, |d2, _| d2.map(|d| d * d)),
-                Power::Integer(k) => {
-                    $sums(p, c, inv_radius2, rows, |d2, _| integer_lane_power(d2, k))
+            // Each power's sums are stored where they are made: merged first into one set
+            // of sums, they were copied there through memory.
+            let mut finish = |(acc, total): ([[f64; LANES]; $w], [f64; LANES])| {
+                let inverse = total.map(|t| 1.0 / t);
+                match_target! {
+                    "x86_64+avx512f" => x86_avx512::store_lanes(&acc, &inverse, base, out),
+                    _ => store_lanes(&acc, &inverse, base, out),
                 }
-                Power::Given(q) => $sums(p, c, inv_radius2, rows, |_, i| {
+                total
+            };
+            match power {
+                Power::Integer(2) => {
+                    finish($sums(p, c, inv_radius2, rows, |d2, _| d2.map(|d| d * d)))
+                }
+                Power::Integer(k) => {
+                    finish($sums(p, c, inv_radius2, rows, |d2, _| integer_lane_power(d2, k)))
+                }
+                Power::Given(q) => finish($sums(p, c, inv_radius2, rows, |_, i| {
                     let mut lanes = [0.0; LANES];
                     lanes.copy_from_slice(&q[i * LANES..(i + 1) * LANES]);
                     lanes
-                }),
-            };
-            let inverse = total.map(|t| 1.0 / t);
-            let width = MAX_ATTRIBUTES.min($w);
-            for (l, attributes) in out.iter_mut().enumerate().take(LANES) {
-                let values = &mut attributes.values;
-                for k in 0..width {
-                    values[k] = acc[k][l].mul_add(inverse[l], base[k]);
-                }
-                values[width..].copy_from_slice(&base[width..]);
+                })),
             }
-            total
         }
     };
 }
@@ -439,6 +599,42 @@ mod tests {
     }
 
     #[test]
+    fn the_avx512_store_of_the_lanes_is_the_portable_one_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            fn check<const W: usize>() {
+                let acc: [[f64; LANES]; W] = std::array::from_fn(|k| {
+                    std::array::from_fn(|l| ((k * 8 + l) as f64 * 0.37).sin() * 1e3)
+                });
+                let inverse = std::array::from_fn(|l| 1.0 / (l as f64 + 0.3));
+                let base = std::array::from_fn(|k| k as f64 * 0.1 - 1.0);
+                for lanes in 1..=LANES {
+                    let blank = Attributes {
+                        values: [f64::NAN; MAX_ATTRIBUTES],
+                    };
+                    let (mut portable, mut avx512) = ([blank; LANES], [blank; LANES]);
+                    store_lanes(&acc, &inverse, &base, &mut portable[..lanes]);
+                    // SAFETY: AVX-512F was detected above.
+                    unsafe { x86_avx512::store_lanes(&acc, &inverse, &base, &mut avx512[..lanes]) };
+                    for l in 0..LANES {
+                        let (a, b) = (portable[l].values, avx512[l].values);
+                        let same = a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits());
+                        assert!(
+                            same,
+                            "width {W}, {lanes} lanes, lane {l}: {a:?} against {b:?}"
+                        );
+                        assert_eq!(l < lanes, a.iter().all(|v| !v.is_nan()));
+                    }
+                }
+            }
+            check::<16>();
+            check::<24>();
+        } else {
+            eprintln!("no AVX-512 here: its store of the lanes is not tested");
+        }
+    }
+
+    #[test]
     fn accumulation_by_hand() {
         let rows: Vec<[f64; 16]> = (0..5)
             .map(|i| std::array::from_fn(|k| (i * 16 + k) as f64))
@@ -480,6 +676,17 @@ mod tests {
                 );
             }
             x *= 1.91;
+        }
+        // Densely over one binade each side of 1, where ln is smallest and the series does
+        // all the work.
+        for i in 0..200_000 {
+            let y = 0.5 + 1.5 * f64::from(i) / 200_000.0;
+            assert!(
+                ulps(ln(y), y.ln()) <= 2,
+                "ln({y}) = {} vs {}",
+                ln(y),
+                y.ln()
+            );
         }
         assert_eq!(ln(1.0), 0.0);
         assert_eq!(ln(0.0), f64::NEG_INFINITY);
