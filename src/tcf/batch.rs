@@ -13,11 +13,6 @@ use super::{Attributes, Evaluation, GradientEvaluation, LANES, MAX_ATTRIBUTES, S
 /// cores on a few thousand points.
 pub const CHUNK: usize = 512;
 
-/// Up to [`LANES`] points as a full set of lanes, the last repeated in the spare ones.
-fn lanes_of(points: &[DVec3]) -> [DVec3; LANES] {
-    std::array::from_fn(|l| points[l.min(points.len() - 1)])
-}
-
 impl Tcf {
     /// The interpolated attributes of every point of `points` into `out` (same length),
     /// in parallel.
@@ -30,7 +25,7 @@ impl Tcf {
             .zip(points.par_chunks(CHUNK))
             .for_each_init(Scratch::default, |scratch, (out, points)| {
                 for (out, points) in out.chunks_mut(LANES).zip(points.chunks(LANES)) {
-                    self.attributes_lanes(&lanes_of(points), scratch, out);
+                    self.attributes_lanes(points, scratch, out);
                 }
             });
     }
@@ -47,7 +42,7 @@ impl Tcf {
         }; LANES];
         for (out, points) in out.chunks_mut(LANES).zip(points.chunks(LANES)) {
             let lanes = &mut attributes[..points.len()];
-            self.attributes_lanes(&lanes_of(points), scratch, lanes);
+            self.attributes_lanes(points, scratch, lanes);
             for ((o, a), p) in out.iter_mut().zip(lanes.iter()).zip(points) {
                 *o = self.finish(*p, a);
             }

@@ -335,19 +335,27 @@ impl Tcf {
         Attributes { values }
     }
 
-    /// The attributes at the first `out.len()` (at most [`LANES`]) of `points` into `out`,
-    /// vectorised across the points (spare lanes are computed and dropped): every lane in
-    /// the near regime of SPEC §3.1's weights (`f = 1/(1 + d^(2k))`, see [`weights`]), and
-    /// a lane whose basis sum shows it far from every control point (where that is not
-    /// exact) by [`Self::attributes`] instead.
+    /// The attributes at each of `points` (1 to [`LANES`] of them) into `out` (as many),
+    /// vectorised across the points (spare lanes repeat the last point and are dropped):
+    /// every lane in the near regime of SPEC §3.1's weights (`f = 1/(1 + d^(2k))`, see
+    /// [`weights`]), and a lane whose basis sum shows it far from every control point
+    /// (where that is not exact) by [`Self::attributes`] instead.
+    ///
+    /// # Panics
+    /// If `points` is empty or longer than [`LANES`], or `out` is not as long.
     pub fn attributes_lanes(
         &self,
-        points: &[DVec3; LANES],
+        points: &[DVec3],
         scratch: &mut Scratch,
         out: &mut [Attributes],
     ) {
+        assert!(
+            (1..=LANES).contains(&points.len()) && out.len() == points.len(),
+            "1 to {LANES} points, one output each"
+        );
         let mut p = [[0.0; LANES]; 3];
-        for (l, q) in points.iter().enumerate() {
+        for l in 0..LANES {
+            let q = points[l.min(points.len() - 1)];
             (p[0][l], p[1][l], p[2][l]) = (q.x, q.y, q.z);
         }
         let (xs, ys, zs) = self.kernel.coordinates();
