@@ -177,9 +177,13 @@ fn bench(c: &mut Criterion) {
             group.throughput(Throughput::Elements((pts.len() * n) as u64));
             group.bench_with_input(BenchmarkId::new(format!("k{order}"), n), &n, |b, _| {
                 b.iter(|| {
-                    for block in pts.chunks(PAIR_BLOCK) {
-                        tcf.attributes_batch(block, &mut attributes[..block.len()]);
-                    }
+                    // The loop runs on a worker of the pool (as a renderer's rows do), so
+                    // that each block's tasks are not sent in from outside and waited for.
+                    rayon::scope(|_| {
+                        for block in pts.chunks(PAIR_BLOCK) {
+                            tcf.attributes_batch(block, &mut attributes[..block.len()]);
+                        }
+                    })
                 })
             });
         }
