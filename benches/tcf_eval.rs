@@ -1,7 +1,8 @@
 //! Throughput of the texture control function.
 //!
 //! * `pairs/kK/N`: weights plus all 16 attributes (SPEC §3.1–3.2) over 1e6 points with N
-//!   control points, k = 2 (the integer fast path) and k = 2.5 (the log path), in parallel,
+//!   control points, k = 2 (the fast path's integer powers), k = 2.5 (the fast path's
+//!   square roots) and k = 2.3 (the real-order path, `e^(k ln d²)`), in parallel,
 //!   in blocks of 16 384 points into one reused buffer (as the numpy peer runs).
 //!   Criterion's element count is points × control points, so its "elem/s" is
 //!   pair-evaluations per second.
@@ -168,7 +169,7 @@ fn bench(c: &mut Criterion) {
         vec![tcf_of(1).attributes(DVec3::ZERO, &mut Scratch::default()); PAIR_BLOCK];
     let mut group = c.benchmark_group("pairs");
     group.sample_size(10);
-    for order in [2.0, 2.5] {
+    for order in [2.0, 2.5, 2.3] {
         for n in [4usize, 16, 64, 256] {
             let tcf = Tcf::new(
                 &control_set(n, order, TextureKind::Sine, 0.0),

@@ -42,7 +42,7 @@ for line in open(sys.argv[2]):
     _, order, n, rate = line.split()
     theirs[(order, int(n))] = float(rate)
 # FLOPs per pair as the formulas are written: |p − c|² / r² (9), (d²)^k and 1/(1 + ·) (3;
-# k = 2.5 as exp(k ln d²) counts the same), the sum and the normalisation (2), 16 attributes
+# the other orders' square roots or exp(k ln d²) counted the same), the sum and the normalisation (2), 16 attributes
 # times a multiply-add (32).
 flops_per_pair = 46
 mhz = max(float(l.split(":")[1]) for l in open("/proc/cpuinfo") if l.startswith("cpu MHz"))

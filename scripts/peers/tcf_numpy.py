@@ -41,6 +41,9 @@ def attributes(p, positions, values, order):
     d2 = ((p[:, None, :] - positions[None, :, :]) ** 2).sum(axis=2) / (RADIUS * RADIUS)
     if order == 2.0:
         f = 1.0 / (1.0 + d2 * d2)
+    elif order == 2.5:
+        # As tcf raises orders in quarters: by multiplication and a square root.
+        f = 1.0 / (1.0 + d2 * d2 * np.sqrt(d2))
     else:
         f = 1.0 / (1.0 + np.power(d2, order))
     w = f / f.sum(axis=1, keepdims=True)
@@ -49,7 +52,7 @@ def attributes(p, positions, values, order):
 
 def main():
     p = points()
-    for order in (2.0, 2.5):
+    for order in (2.0, 2.5, 2.3):
         for n in (4, 16, 64, 256):
             positions, values = control_set(n)
             best = np.inf

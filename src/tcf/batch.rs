@@ -121,6 +121,9 @@ mod tests {
         for (n, order, mixed) in [
             (1, 2.0, false),
             (3, 2.5, true),
+            (5, 1.3, false),
+            (37, 0.7, true),
+            (40, 3.75, false),
             (8, 40.0, false),
             (37, 0.5, true),
             (37, 2.0, false),

@@ -360,8 +360,8 @@ impl Tcf {
         }
         let (xs, ys, zs) = self.kernel.coordinates();
         let s = self.kernel.inv_radius2();
-        let power = match self.kernel.integer_order() {
-            Some(k) => simd::Power::Integer(k),
+        let power = match self.kernel.fast_order() {
+            Some(order) => simd::Power::Fast(order),
             None => {
                 let q = &mut scratch.lane_powers;
                 q.resize(xs.len() * LANES, 0.0);

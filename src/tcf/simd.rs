@@ -12,6 +12,7 @@
 use multiversion::multiversion;
 use multiversion::target::match_target;
 
+use super::weights::FastOrder;
 use super::{Attributes, MAX_ATTRIBUTES};
 
 /// `d²` held at `f64::MAX` where it overflows (points beyond 1e154 units): every control
@@ -262,11 +263,24 @@ pub const LANES: usize = 8;
 /// How the lane kernels raise `q = (d²)^k`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Power<'a> {
-    /// An integer order, by binary exponentiation (the same multiplications in every lane).
-    Integer(u32),
+    /// An order in quarters, by binary exponentiation and square roots (the same operations
+    /// in every lane).
+    Fast(FastOrder),
     /// Any order, raised beforehand by [`lane_real_powers`]: [`LANES`] values per control
     /// point.
     Given(&'a [f64]),
+}
+
+/// `(d²)^k` for every lane, `k = whole + QUARTERS / 4`, as [`FastOrder::with_roots`] forms
+/// it (`QUARTERS` a constant, so that each kernel's loop holds no test of it).
+#[inline(always)]
+fn fast_lane_power<const QUARTERS: u32>(d2: [f64; LANES], whole: u32) -> [f64; LANES] {
+    let order = FastOrder {
+        whole,
+        quarters: QUARTERS,
+    };
+    let power = integer_lane_power(d2, whole);
+    std::array::from_fn(|l| order.with_roots(power[l], d2[l]))
 }
 
 /// `(d²)^k` for every lane, k an integer, by binary exponentiation.
@@ -516,12 +530,23 @@ macro_rules! lanes {
                 total
             };
             match power {
-                Power::Integer(2) => {
+                Power::Fast(FastOrder { whole: 2, quarters: 0 }) => {
                     finish($sums(p, c, inv_radius2, rows, |d2, _| d2.map(|d| d * d)))
                 }
-                Power::Integer(k) => {
-                    finish($sums(p, c, inv_radius2, rows, |d2, _| integer_lane_power(d2, k)))
-                }
+                Power::Fast(FastOrder { whole, quarters }) => match quarters {
+                    0 => finish($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<0>(d2, whole)
+                    })),
+                    1 => finish($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<1>(d2, whole)
+                    })),
+                    2 => finish($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<2>(d2, whole)
+                    })),
+                    _ => finish($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<3>(d2, whole)
+                    })),
+                },
                 Power::Given(q) => finish($sums(p, c, inv_radius2, rows, |_, i| {
                     let mut lanes = [0.0; LANES];
                     lanes.copy_from_slice(&q[i * LANES..(i + 1) * LANES]);

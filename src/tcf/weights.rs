@@ -8,9 +8,10 @@
 //! * **near** (the largest `f_i` is at least [`FAST_PATH_MIN_F`]): `q_i = d_i^(2k)` and
 //!   `f_i = 1/(1 + q_i)` directly — the softmax of `−softplus(u_i)` without its shift.
 //!   A `q_i` that overflows gives `f_i = 0`, whose true relative weight is below 1e-150,
-//!   far under f64 resolution. For integer orders up to [`MAX_FAST_ORDER`], `q` is `d²`
-//!   raised by multiplication (no logarithm or exponential); for other orders it is
-//!   `e^(k·ln d²)`, with a branch-free `ln` and `exp` that vectorise;
+//!   far under f64 resolution. For orders in quarters up to [`MAX_FAST_ORDER`]
+//!   ([`FastOrder`]: 2, but also 0.5, 1.5, 2.25, …), `q` is `d²` raised by multiplication
+//!   and square roots (no logarithm or exponential); for other orders it is `e^(k·ln d²)`,
+//!   with a branch-free `ln` and `exp` that vectorise;
 //! * **far** (every `q_i` above ~1e146, so `softplus(u) = u` exactly): the shifted softmax
 //!   `f_i ∝ e^(u_min − u_i)` with `u_i = k·ln d_i²`, whose largest term is exactly 1.
 //!
@@ -24,8 +25,50 @@ use glam::DVec3;
 
 use super::simd;
 
-/// Largest integer order evaluated by repeated squaring.
+/// Largest order evaluated by repeated squaring ([`FastOrder`]).
 pub const MAX_FAST_ORDER: u32 = 128;
+
+/// An order `k = whole + quarters / 4` (quarters 0 to 3, k ≤ [`MAX_FAST_ORDER`]), whose
+/// `q = (d²)^k` the fast path forms as `(d²)^whole` by binary exponentiation times `√d²`
+/// (quarters 2 or 3) and `⁴√d² = √√d²` (quarters 1 or 3): a few correctly rounded
+/// operations, with neither the cost nor the rounding of `e^(k ln d²)`. Like the integer
+/// powers, a `q` that overflows gives `f = 0`, which the regimes' test catches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FastOrder {
+    /// The integer part of k.
+    pub whole: u32,
+    /// The fraction of k in quarters, 0 to 3.
+    pub quarters: u32,
+}
+
+impl FastOrder {
+    /// The fast form of `order`, if it is a positive multiple of ¼ up to [`MAX_FAST_ORDER`].
+    pub fn of(order: f64) -> Option<Self> {
+        // Scaling by 4 is exact, so the test sees the order itself.
+        let in_quarters = order * 4.0;
+        let fast = in_quarters.fract() == 0.0 && order > 0.0 && order <= f64::from(MAX_FAST_ORDER);
+        fast.then(|| {
+            let in_quarters = in_quarters as u32;
+            Self {
+                whole: in_quarters / 4,
+                quarters: in_quarters % 4,
+            }
+        })
+    }
+
+    /// `(d²)^k` for one `d2` given `(d²)^whole` in `integer_power`.
+    #[inline(always)]
+    pub fn with_roots(self, integer_power: f64, d2: f64) -> f64 {
+        let half = d2.sqrt();
+        let quarter = half.sqrt();
+        match self.quarters {
+            0 => integer_power,
+            1 => integer_power * quarter,
+            2 => integer_power * half,
+            _ => integer_power * half * quarter,
+        }
+    }
+}
 
 /// The fast path is trusted while the nearest point's `f` is at least this: any `f_i`
 /// that then underflows (< 1e-308) has a relative weight below 1e-158.
@@ -75,7 +118,7 @@ impl WeightScratch {
 #[derive(Debug, Clone)]
 pub struct WeightKernel {
     order: f64,
-    integer_order: Option<u32>,
+    fast_order: Option<FastOrder>,
     inv_radius2: f64,
     xs: Vec<f64>,
     ys: Vec<f64>,
@@ -105,12 +148,9 @@ impl WeightKernel {
     /// Builds the kernel. `order` and `radius` must be finite and > 0 (the control-set
     /// reader guarantees it).
     pub fn new(positions: &[DVec3], order: f64, radius: f64) -> Self {
-        let integer_order =
-            (order.fract() == 0.0 && order >= 1.0 && order <= f64::from(MAX_FAST_ORDER))
-                .then_some(order as u32);
         Self {
             order,
-            integer_order,
+            fast_order: FastOrder::of(order),
             inv_radius2: 1.0 / (radius * radius),
             xs: positions.iter().map(|p| p.x).collect(),
             ys: positions.iter().map(|p| p.y).collect(),
@@ -143,14 +183,14 @@ impl WeightKernel {
         self.inv_radius2
     }
 
-    /// The integer order of the fast path, if this is one.
-    pub(crate) fn integer_order(&self) -> Option<u32> {
-        self.integer_order
+    /// The order in the fast path's form, if it has one.
+    pub(crate) fn fast_order(&self) -> Option<FastOrder> {
+        self.fast_order
     }
 
-    /// Whether this order uses the integer fast path (when it is stable at a point).
+    /// Whether this order uses the fast path (when it is stable at a point).
     pub fn has_fast_path(&self) -> bool {
-        self.integer_order.is_some()
+        self.fast_order.is_some()
     }
 
     /// Normalised weights at `p`, left in `scratch.weights()`.
@@ -164,7 +204,7 @@ impl WeightKernel {
     }
 
     /// As [`Self::evaluate_with_gradient`], choosing the path: `allow_fast = false` takes
-    /// `d^(2k) = e^(k ln d²)` even for integer orders (for tests comparing the two).
+    /// `d^(2k) = e^(k ln d²)` even for the fast path's orders (for tests comparing the two).
     pub fn evaluate_impl(
         &self,
         p: DVec3,
@@ -192,8 +232,8 @@ impl WeightKernel {
     ) -> f64 {
         let n = self.len();
         scratch.resize(n);
-        match self.integer_order.filter(|_| allow_fast) {
-            Some(k) => self.integer_path(p, scratch, k, with_gradient),
+        match self.fast_order.filter(|_| allow_fast) {
+            Some(order) => self.fast_path(p, scratch, order, with_gradient),
             None => {
                 let WeightScratch { d2, f, .. } = scratch;
                 simd::squared_distances(
@@ -225,22 +265,33 @@ impl WeightKernel {
         simd::sum(f)
     }
 
-    /// Integer-order path: the squared distances and `f_i = 1 / (1 + d_i^(2k))`, with
-    /// `d^(2k)` by multiplication.
-    fn integer_path(&self, p: DVec3, scratch: &mut WeightScratch, k: u32, with_gradient: bool) {
+    /// The fast path: the squared distances and `f_i = 1 / (1 + d_i^(2k))`, with `d^(2k)`
+    /// by multiplication and square roots ([`FastOrder`]).
+    fn fast_path(
+        &self,
+        p: DVec3,
+        scratch: &mut WeightScratch,
+        order: FastOrder,
+        with_gradient: bool,
+    ) {
         let WeightScratch {
             d2, f, power_base, ..
         } = scratch;
         let (xs, ys, zs, s) = (&self.xs, &self.ys, &self.zs, self.inv_radius2);
-        if !with_gradient && k <= 6 {
+        if !with_gradient && order.quarters == 0 && (1..=6).contains(&order.whole) {
             // The common case in one fused pass: d², q and f together.
-            simd::basis_small_order(xs, ys, zs, p.to_array(), s, k, d2, f);
+            simd::basis_small_order(xs, ys, zs, p.to_array(), s, order.whole, d2, f);
             return;
         }
         simd::squared_distances(xs, ys, zs, p.to_array(), s, d2);
         power_base.clear();
         power_base.extend_from_slice(d2);
-        integer_power(power_base, f, k);
+        integer_power(power_base, f, order.whole);
+        if order.quarters != 0 {
+            for (q, &d2) in f.iter_mut().zip(d2.iter()) {
+                *q = order.with_roots(*q, d2);
+            }
+        }
         Self::basis_from_powers(scratch, with_gradient);
     }
 
@@ -319,23 +370,35 @@ mod tests {
         let kernel = WeightKernel::new(&[DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0)], 1.0, 2.0);
         let w = weights(&kernel, DVec3::ZERO, true);
         assert!((w[0] - 2.0 / 3.0).abs() < 1e-15, "{w:?}");
-        // Order 1.5 (log path only): d = 2 → f = 1/(1 + 2³) = 1/9.
+        // Order 1.5 (square roots or logarithms): d = 2 → f = 1/(1 + 2³) = 1/9.
         let kernel = WeightKernel::new(&[DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0)], 1.5, 1.0);
-        assert!(!kernel.has_fast_path());
+        assert!(kernel.has_fast_path());
+        for fast in [true, false] {
+            let w = weights(&kernel, DVec3::ZERO, fast);
+            assert!((w[0] - 0.9).abs() < 1e-15, "{w:?}");
+        }
+        // Order 0.25: d = 16 → f = 1/(1 + 16^0.5) = 1/5, w = (5/6, 1/6).
+        let kernel = WeightKernel::new(&[DVec3::ZERO, DVec3::new(16.0, 0.0, 0.0)], 0.25, 1.0);
         let w = weights(&kernel, DVec3::ZERO, true);
-        assert!((w[0] - 0.9).abs() < 1e-15, "{w:?}");
+        assert!((w[0] - 5.0 / 6.0).abs() < 1e-15, "{w:?}");
+        // Order 1.3: logarithms only.
+        let kernel = WeightKernel::new(&[DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0)], 1.3, 1.0);
+        assert!(!kernel.has_fast_path());
     }
 
     #[test]
-    fn integer_powers_agree_with_real_powers() {
+    fn fast_powers_agree_with_real_powers() {
         let positions: Vec<DVec3> = (0..37)
             .map(|i| {
                 let t = f64::from(i);
                 DVec3::new((t * 1.3).sin() * 5.0, (t * 0.7).cos() * 3.0, t * 0.1)
             })
             .collect();
-        for k in [1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 16.0, 100.0] {
+        for k in [
+            1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 16.0, 100.0, 0.25, 0.5, 0.75, 1.5, 2.25, 2.5, 3.75, 99.5,
+        ] {
             let kernel = WeightKernel::new(&positions, k, 1.5);
+            assert!(kernel.has_fast_path(), "k = {k}");
             for j in 0..50 {
                 let t = f64::from(j);
                 let p = DVec3::new(t * 0.31 - 8.0, (t * 0.9).sin() * 4.0, 1.0 + t * 0.05);
@@ -355,6 +418,29 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn fast_orders_are_the_multiples_of_a_quarter_up_to_the_limit() {
+        let fast = |k: f64| FastOrder::of(k).map(|o| (o.whole, o.quarters));
+        assert_eq!(fast(2.0), Some((2, 0)));
+        assert_eq!(fast(2.5), Some((2, 2)));
+        assert_eq!(fast(0.25), Some((0, 1)));
+        assert_eq!(fast(3.75), Some((3, 3)));
+        assert_eq!(fast(128.0), Some((128, 0)));
+        for k in [
+            0.0,
+            -1.0,
+            0.1,
+            2.3,
+            2.125,
+            128.25,
+            1e300,
+            f64::NAN,
+            f64::INFINITY,
+        ] {
+            assert_eq!(fast(k), None, "k = {k}");
         }
     }
 
