@@ -353,11 +353,6 @@ impl Tcf {
             (1..=LANES).contains(&points.len()) && out.len() == points.len(),
             "1 to {LANES} points, one output each"
         );
-        let mut p = [[0.0; LANES]; 3];
-        for l in 0..LANES {
-            let q = points[l.min(points.len() - 1)];
-            (p[0][l], p[1][l], p[2][l]) = (q.x, q.y, q.z);
-        }
         let (xs, ys, zs) = self.kernel.coordinates();
         let s = self.kernel.inv_radius2();
         let power = match self.kernel.fast_order() {
@@ -365,16 +360,16 @@ impl Tcf {
             None => {
                 let q = &mut scratch.lane_powers;
                 q.resize(xs.len() * LANES, 0.0);
-                simd::lane_real_powers(&p, xs, ys, zs, s, self.kernel.order(), q);
+                simd::lane_real_powers(points, xs, ys, zs, s, self.kernel.order(), q);
                 simd::Power::Given(q)
             }
         };
         let totals = match &self.table {
             AttributeTable::Narrow(rows) => {
-                simd::lanes16(&p, xs, ys, zs, s, power, rows, &self.base, out)
+                simd::lanes16(points, xs, ys, zs, s, power, rows, &self.base, out)
             }
             AttributeTable::Wide(rows) => {
-                simd::lanes24(&p, xs, ys, zs, s, power, rows, &self.base, out)
+                simd::lanes24(points, xs, ys, zs, s, power, rows, &self.base, out)
             }
         };
         let near = self.len() as f64 * weights::FAST_PATH_MIN_F;

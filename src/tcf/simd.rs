@@ -9,6 +9,7 @@
 //! library's exact `fma` without), so every version returns bit-identical results.
 #![allow(unsafe_code)]
 
+use glam::DVec3;
 use multiversion::multiversion;
 use multiversion::target::match_target;
 
@@ -303,13 +304,25 @@ fn integer_lane_power(d2: [f64; LANES], k: u32) -> [f64; LANES] {
     }
 }
 
+/// The points of a group of lanes (1 to [`LANES`], the last repeated in the spare lanes)
+/// as a structure of arrays: `p[axis][lane]`.
+#[inline(always)]
+fn lane_coordinates(points: &[DVec3]) -> [[f64; LANES]; 3] {
+    let mut p = [[0.0; LANES]; 3];
+    for l in 0..LANES {
+        let q = points[l.min(points.len() - 1)];
+        (p[0][l], p[1][l], p[2][l]) = (q.x, q.y, q.z);
+    }
+    p
+}
+
 /// `q[i · LANES + l] = (|p_l − c_i|² · inv_radius2)^k = e^(k ln d²)` (0 at d² = 0) for
-/// every control point i and lane l, into `q` of `LANES · xs.len()`: the distances first,
-/// then the powers in one loop over all of them (a loop of unfixed length vectorises;
-/// eight lanes written out stay scalar).
+/// every control point i and lane l of the `points` (1 to [`LANES`]), into `q` of
+/// `LANES · xs.len()`: the distances first, then the powers in loops over all of them (a
+/// loop of unfixed length vectorises; eight lanes written out stay scalar).
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx512dq+avx2+fma", "x86_64+avx2+fma"))]
 pub fn lane_real_powers(
-    p: &[[f64; LANES]; 3],
+    points: &[DVec3],
     xs: &[f64],
     ys: &[f64],
     zs: &[f64],
@@ -317,6 +330,11 @@ pub fn lane_real_powers(
     k: f64,
     q: &mut [f64],
 ) {
+    let p = match_target! {
+        // SAFETY: this version runs only where AVX-512F was detected.
+        "x86_64+avx512f" => unsafe { x86_avx512::lane_coordinates(points) },
+        _ => lane_coordinates(points),
+    };
     for ((lanes, x), (y, z)) in q.chunks_exact_mut(LANES).zip(xs).zip(ys.iter().zip(zs)) {
         for l in 0..LANES {
             let (dx, dy, dz) = (p[0][l] - x, p[1][l] - y, p[2][l] - z);
@@ -363,6 +381,8 @@ mod x86_avx512 {
         _mm512_storeu_pd, _mm512_unpackhi_pd, _mm512_unpacklo_pd,
     };
 
+    use glam::DVec3;
+
     use super::{Attributes, LANES, MAX_ATTRIBUTES};
 
     /// Rows `rows[k]` (8 lanes each) as columns: `result[l][k] = rows[k][l]`.
@@ -408,6 +428,42 @@ mod x86_avx512 {
             upper(2),
             upper(1),
             upper(3),
+        ]
+    }
+
+    /// [`super::lane_coordinates`]: a full group's 24 coordinates loaded as three vectors
+    /// and sorted into x, y and z by two permutations each, so that the kernel finds them
+    /// in registers (built from single values in memory, each vector's load waited for the
+    /// stores before it). Always inlined (which a function with target features cannot
+    /// ask for), so that the coordinates never leave the registers.
+    ///
+    /// # Safety
+    /// Only for a processor with AVX-512F.
+    #[inline(always)]
+    pub unsafe fn lane_coordinates(points: &[DVec3]) -> [[f64; LANES]; 3] {
+        if points.len() != LANES {
+            return super::lane_coordinates(points);
+        }
+        // SAFETY: `DVec3` is `repr(C)` of three f64, so 8 points are 24 f64 in a row; the
+        // caller has AVX-512F.
+        let [v0, v1, v2] = std::array::from_fn(|i| unsafe {
+            _mm512_loadu_pd(points.as_ptr().cast::<f64>().add(8 * i))
+        });
+        // Axis a of point l is value 3l + a of the 24: lanes 0–5 (or 0–4) from v0 and v1
+        // (indices 8–15 pick v1), then the rest from v2.
+        // SAFETY (of the intrinsics): the caller has AVX-512F.
+        let axis = |first: [i64; 8], second: [i64; 8]| unsafe {
+            let index =
+                |i: [i64; 8]| _mm512_set_epi64(i[7], i[6], i[5], i[4], i[3], i[2], i[1], i[0]);
+            let partial = _mm512_permutex2var_pd(v0, index(first), v1);
+            let whole = _mm512_permutex2var_pd(partial, index(second), v2);
+            // A vector of 8 f64 and an array of 8 f64 have the same bits.
+            std::mem::transmute::<__m512d, [f64; LANES]>(whole)
+        };
+        [
+            axis([0, 3, 6, 9, 12, 15, 0, 0], [0, 1, 2, 3, 4, 5, 10, 13]),
+            axis([1, 4, 7, 10, 13, 0, 0, 0], [0, 1, 2, 3, 4, 8, 11, 14]),
+            axis([2, 5, 8, 11, 14, 0, 0, 0], [0, 1, 2, 3, 4, 9, 12, 15]),
         ]
     }
 
@@ -497,18 +553,19 @@ macro_rules! lanes {
             (acc, total)
         }
 
-        /// For the points `p[axis][lane]`: `f_i = 1 / (1 + (|p − c_i|² · inv_radius2)^k)`
-        /// and per lane the attributes `base + Σ_i f_i · rows[i] / Σ_i f_i` into `out[lane]`
-        /// (as many lanes as `out` holds, at most [`LANES`]; attributes past the row's
-        /// width are `base`'s); returns `Σ_i f_i` per lane. A `q` that overflows gives
-        /// `f = 0`; the caller checks the sums for lanes where that is not exact.
+        /// For the `points` (1 to [`LANES`], one lane each; spare lanes repeat the last):
+        /// `f_i = 1 / (1 + (|p − c_i|² · inv_radius2)^k)` and per lane the attributes
+        /// `base + Σ_i f_i · rows[i] / Σ_i f_i` into `out[lane]` (as many lanes as `out`
+        /// holds, at most [`LANES`]; attributes past the row's width are `base`'s); returns
+        /// `Σ_i f_i` per lane. A `q` that overflows gives `f = 0`; the caller checks the
+        /// sums for lanes where that is not exact.
         #[multiversion(targets(
             "x86_64+avx512f+avx512vl+avx512dq+avx2+fma",
             "x86_64+avx2+fma"
         ))]
         #[allow(clippy::too_many_arguments)]
         pub fn $name(
-            p: &[[f64; LANES]; 3],
+            points: &[DVec3],
             xs: &[f64],
             ys: &[f64],
             zs: &[f64],
@@ -518,6 +575,11 @@ macro_rules! lanes {
             base: &[f64; MAX_ATTRIBUTES],
             out: &mut [Attributes],
         ) -> [f64; LANES] {
+            let p = &match_target! {
+                // SAFETY: this version runs only where AVX-512F was detected.
+                "x86_64+avx512f" => unsafe { x86_avx512::lane_coordinates(points) },
+                _ => lane_coordinates(points),
+            };
             let c = (xs, ys, zs);
             // Each power's sums are stored where they are made: merged first into one set
             // of sums, they were copied there through memory.
