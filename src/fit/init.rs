@@ -92,7 +92,7 @@ pub fn hemisphere_axes(count: usize) -> Vec<DVec3> {
 }
 
 /// Per control point, the vein-normal axis N that best explains the stroke directions
-/// near it on its own, by the fit's robust loss: of [`ROBUST_AXES`] axes, the one with the
+/// near it on its own, by the fit's robust loss: of `ROBUST_AXES` axes, the one with the
 /// least `Σ w⁴ ρ(|u(N) − u_s|² / scale²)` over the direction samples the point dominates,
 /// `u` the doubled-angle unit vector of the image direction of `n × N` and of the stroke.
 /// The scatter's eigenvector is the least-squares answer to the same question, which a

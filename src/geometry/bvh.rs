@@ -8,7 +8,7 @@
 //!
 //! The traversal boxes alone are stored in f32, so an interior node with both children's
 //! boxes fills one 64-byte cache line: they live in a frame normalised to the root box
-//! (`(p − centre) / largest extent`), rounded outward and widened by [`PAD`]. A ray is
+//! (`(p − centre) / largest extent`), rounded outward and widened by `PAD`. A ray is
 //! clipped to the root box in f64 before it enters that frame, so its f32 origin lies within
 //! the box and its rounding (about 1e-7 of the extent, plus 1e-16 of the camera's distance
 //! in extents) stays far below the padding: the f32 boxes never cull a triangle the f64 test

@@ -8,7 +8,7 @@
 //! - `images/<NAME>`: one photograph per image of images.txt, rendered in linear light
 //!   with the effects `project.json` → `photos` asks for ([`camera_effects`]), written
 //!   8-bit sRGB as PNG or JPEG, as NAME's extension says;
-//! - `annotations/<NAME stem>.json`: labelme 5 files of the vein strokes ([`annotate`]);
+//! - `annotations/<NAME stem>.json`: labelme 5 files of the vein strokes ([`mod@annotate`]);
 //! - `truth.json`: the control set the photographs were made from;
 //! - `controls.json`: the same points a user would start a fit from: every field listed
 //!   in `project.json` → `fit` back at its SPEC default, every other field (the ones the

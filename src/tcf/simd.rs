@@ -369,10 +369,17 @@ fn store_lanes<const W: usize>(
     }
 }
 
-/// [`store_lanes`] with AVX-512: the sums of 8 attributes for the 8 lanes are one 8 × 8
-/// block of registers, transposed by 24 shuffles, so that each lane's attributes leave in
-/// one vector store. The compiler's version of the loop instead gathers each lane's
-/// attributes from memory, which at few control points took two thirds of the kernel.
+/// The AVX-512 forms of the two steps around the lane kernels' sums, which move values and
+/// round nothing (the one product is the same fused multiply-add), so that they give the
+/// portable steps' results bit for bit:
+///
+/// * [`store_lanes`](x86_avx512::store_lanes): the sums of 8 attributes for the 8 lanes are
+///   one 8 × 8 block of registers, transposed by 24 shuffles, so that each lane's
+///   attributes leave in one vector store. The compiler's version of the loop gathers each
+///   lane's attributes from memory instead, which at few control points took two thirds of
+///   the kernel;
+/// * [`lane_coordinates`](x86_avx512::lane_coordinates): the points' coordinates in, by
+///   permutations of whole vectors.
 #[cfg(target_arch = "x86_64")]
 mod x86_avx512 {
     use std::arch::x86_64::{

@@ -58,7 +58,7 @@ pub struct ColourComparison {
     pub ssim_sum: f64,
     /// Σ ΔE over the object.
     pub delta_e_sum: f64,
-    /// Object pixels per ΔE bin of width [`DELTA_E_BIN`] from 0.
+    /// Object pixels per ΔE bin of width `DELTA_E_BIN` from 0.
     pub delta_e_counts: Vec<u64>,
 }
 
