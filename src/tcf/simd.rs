@@ -275,7 +275,7 @@ pub enum Power<'a> {
 /// `(d²)^k` for every lane, `k = whole + QUARTERS / 4`, as [`FastOrder::with_roots`] forms
 /// it (`QUARTERS` a constant, so that each kernel's loop holds no test of it).
 #[inline(always)]
-fn fast_lane_power<const QUARTERS: u32>(d2: [f64; LANES], whole: u32) -> [f64; LANES] {
+fn fast_lane_power<const QUARTERS: u32, const L: usize>(d2: [f64; L], whole: u32) -> [f64; L] {
     let order = FastOrder {
         whole,
         quarters: QUARTERS,
@@ -286,11 +286,11 @@ fn fast_lane_power<const QUARTERS: u32>(d2: [f64; LANES], whole: u32) -> [f64; L
 
 /// `(d²)^k` for every lane, k an integer, by binary exponentiation.
 #[inline(always)]
-fn integer_lane_power(d2: [f64; LANES], k: u32) -> [f64; LANES] {
-    let (mut result, mut base, mut k) = ([1.0; LANES], d2, k);
+fn integer_lane_power<const L: usize>(d2: [f64; L], k: u32) -> [f64; L] {
+    let (mut result, mut base, mut k) = ([1.0; L], d2, k);
     loop {
         if k & 1 == 1 {
-            for l in 0..LANES {
+            for l in 0..L {
                 result[l] *= base[l];
             }
         }
@@ -515,9 +515,74 @@ mod x86_avx512 {
 
 /// `acc[l] += f[l] · a` for every lane.
 #[inline(always)]
-fn lanes_fma(acc: &mut [f64; LANES], f: &[f64; LANES], a: f64) {
-    for l in 0..LANES {
+fn lanes_fma<const L: usize>(acc: &mut [f64; L], f: &[f64; L], a: f64) {
+    for l in 0..L {
         acc[l] = f[l].mul_add(a, acc[l]);
+    }
+}
+
+/// Lanes the kernels' sums take at once without AVX-512: four, one 256-bit register each,
+/// so that the sixteen sums fit AVX2's sixteen registers (eight lanes, two registers a sum,
+/// spill).
+const NARROW_LANES: usize = 4;
+const _: () = assert!(LANES.is_multiple_of(NARROW_LANES));
+
+/// Where the lane kernels' sums over `L` lanes and `W` attributes go once they are made.
+/// A trait, not a closure, so that its one method can be always inlined: a closure holding
+/// the AVX-512 store was compiled apart, and the sums went to it through memory.
+trait SumsSink<const L: usize, const W: usize> {
+    type Output;
+    /// `(sums per attribute and lane, basis sum per lane)`.
+    fn take(self, sums: ([[f64; L]; W], [f64; L])) -> Self::Output;
+}
+
+/// The attributes of a whole group of lanes stored by [`x86_avx512::store_lanes`];
+/// returns the basis sums.
+#[cfg(target_arch = "x86_64")]
+struct StoreAvx512<'a> {
+    base: &'a [f64; MAX_ATTRIBUTES],
+    out: &'a mut [Attributes],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<'a> StoreAvx512<'a> {
+    /// # Safety
+    /// Only for a processor with AVX-512F.
+    #[inline(always)]
+    unsafe fn new(base: &'a [f64; MAX_ATTRIBUTES], out: &'a mut [Attributes]) -> Self {
+        Self { base, out }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const W: usize> SumsSink<LANES, W> for StoreAvx512<'_> {
+    type Output = [f64; LANES];
+    #[inline(always)]
+    fn take(self, (acc, total): ([[f64; LANES]; W], [f64; LANES])) -> [f64; LANES] {
+        let inverse = total.map(|t| 1.0 / t);
+        // SAFETY: `StoreAvx512::new` was called, on its contract, on a processor with
+        // AVX-512F.
+        unsafe { x86_avx512::store_lanes(&acc, &inverse, self.base, self.out) };
+        total
+    }
+}
+
+/// The sums of [`NARROW_LANES`] lanes from `first` on, copied into those of a whole group.
+struct MergeInto<'a, const W: usize> {
+    acc: &'a mut [[f64; LANES]; W],
+    total: &'a mut [f64; LANES],
+    first: usize,
+}
+
+impl<const W: usize> SumsSink<NARROW_LANES, W> for MergeInto<'_, W> {
+    type Output = ();
+    #[inline(always)]
+    fn take(self, (acc, total): ([[f64; NARROW_LANES]; W], [f64; NARROW_LANES])) {
+        let lanes = self.first..self.first + NARROW_LANES;
+        for (row, part) in self.acc.iter_mut().zip(&acc) {
+            row[lanes.clone()].copy_from_slice(part);
+        }
+        self.total[lanes].copy_from_slice(&total);
     }
 }
 
@@ -527,31 +592,31 @@ fn lanes_fma(acc: &mut [f64; LANES], f: &[f64; LANES], a: f64) {
 /// over them, LLVM vectorises along the row instead and keeps the sums in memory,
 /// gathering and scattering them (measured: 5× slower).
 macro_rules! lanes {
-    ($name:ident, $sums:ident, $w:literal, $($k:literal)*) => {
-        /// The sums of the kernel of the same width with `(d²)^k` from `power(d², i)` at
-        /// control point i: per attribute and lane `Σ_i f_i · rows[i]`, and per lane
-        /// `Σ_i f_i`. Always inlined, so that each power is compiled into a loop of its own
-        /// (a test of the power inside the loop keeps the sums in memory).
+    ($name:ident, $narrow:ident, $sums:ident, $dispatch:ident, $w:literal, $($k:literal)*) => {
+        /// The sums of the kernel of the same width over `L` lanes, with `(d²)^k` from
+        /// `power(d², i)` at control point i: per attribute and lane `Σ_i f_i · rows[i]`,
+        /// and per lane `Σ_i f_i`. Always inlined, so that each power is compiled into a
+        /// loop of its own (a test of the power inside the loop keeps the sums in memory).
         #[inline(always)]
-        fn $sums(
-            p: &[[f64; LANES]; 3],
+        fn $sums<const L: usize>(
+            p: &[[f64; L]; 3],
             (xs, ys, zs): (&[f64], &[f64], &[f64]),
             inv_radius2: f64,
             rows: &[[f64; $w]],
-            power: impl Fn([f64; LANES], usize) -> [f64; LANES],
-        ) -> ([[f64; LANES]; $w], [f64; LANES]) {
-            let mut acc = [[0.0; LANES]; $w];
-            let mut total = [0.0; LANES];
+            power: impl Fn([f64; L], usize) -> [f64; L],
+        ) -> ([[f64; L]; $w], [f64; L]) {
+            let mut acc = [[0.0; L]; $w];
+            let mut total = [0.0; L];
             let controls = rows.iter().zip(xs).zip(ys.iter().zip(zs));
             for (i, ((row, x), (y, z))) in controls.enumerate() {
-                let mut d2 = [0.0; LANES];
-                for l in 0..LANES {
+                let mut d2 = [0.0; L];
+                for l in 0..L {
                     let (dx, dy, dz) = (p[0][l] - x, p[1][l] - y, p[2][l] - z);
                     d2[l] = dz.mul_add(dz, dy.mul_add(dy, dx * dx)) * inv_radius2;
                 }
                 let q = power(d2, i);
-                let mut f = [0.0; LANES];
-                for l in 0..LANES {
+                let mut f = [0.0; L];
+                for l in 0..L {
                     f[l] = 1.0 / (1.0 + q[l]);
                     total[l] += f[l];
                 }
@@ -560,12 +625,52 @@ macro_rules! lanes {
             (acc, total)
         }
 
+        /// [`$sums`] for the lanes `first..first + L` of a group, with the power chosen, handed
+        /// to `sink` where they are made: merged first into one set of sums, each power's
+        /// were copied there through memory.
+        #[inline(always)]
+        fn $dispatch<const L: usize, S: SumsSink<L, $w>>(
+            p: &[[f64; L]; 3],
+            c: (&[f64], &[f64], &[f64]),
+            inv_radius2: f64,
+            rows: &[[f64; $w]],
+            (power, first): (Power, usize),
+            sink: S,
+        ) -> S::Output {
+            match power {
+                Power::Fast(FastOrder { whole: 2, quarters: 0 }) => {
+                    sink.take($sums(p, c, inv_radius2, rows, |d2, _| d2.map(|d| d * d)))
+                }
+                Power::Fast(FastOrder { whole, quarters }) => match quarters {
+                    0 => sink.take($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<0, L>(d2, whole)
+                    })),
+                    1 => sink.take($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<1, L>(d2, whole)
+                    })),
+                    2 => sink.take($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<2, L>(d2, whole)
+                    })),
+                    _ => sink.take($sums(p, c, inv_radius2, rows, |d2, _| {
+                        fast_lane_power::<3, L>(d2, whole)
+                    })),
+                },
+                Power::Given(q) => sink.take($sums(p, c, inv_radius2, rows, |_, i| {
+                    let mut lanes = [0.0; L];
+                    let start = i * LANES + first;
+                    lanes.copy_from_slice(&q[start..start + L]);
+                    lanes
+                })),
+            }
+        }
+
         /// For the `points` (1 to [`LANES`], one lane each; spare lanes repeat the last):
         /// `f_i = 1 / (1 + (|p − c_i|² · inv_radius2)^k)` and per lane the attributes
         /// `base + Σ_i f_i · rows[i] / Σ_i f_i` into `out[lane]` (as many lanes as `out`
         /// holds, at most [`LANES`]; attributes past the row's width are `base`'s); returns
         /// `Σ_i f_i` per lane. A `q` that overflows gives `f = 0`; the caller checks the
-        /// sums for lanes where that is not exact.
+        /// sums for lanes where that is not exact. Without AVX-512 the sums are taken
+        /// [`NARROW_LANES`] lanes at a time; every lane's result is the same either way.
         #[multiversion(targets(
             "x86_64+avx512f+avx512vl+avx512dq+avx2+fma",
             "x86_64+avx2+fma"
@@ -582,52 +687,56 @@ macro_rules! lanes {
             base: &[f64; MAX_ATTRIBUTES],
             out: &mut [Attributes],
         ) -> [f64; LANES] {
-            let p = &match_target! {
-                // SAFETY: this version runs only where AVX-512F was detected.
-                "x86_64+avx512f" => unsafe { x86_avx512::lane_coordinates(points) },
-                _ => lane_coordinates(points),
-            };
-            let c = (xs, ys, zs);
-            // Each power's sums are stored where they are made: merged first into one set
-            // of sums, they were copied there through memory.
-            let mut finish = |(acc, total): ([[f64; LANES]; $w], [f64; LANES])| {
-                let inverse = total.map(|t| 1.0 / t);
-                match_target! {
-                    "x86_64+avx512f" => x86_avx512::store_lanes(&acc, &inverse, base, out),
-                    _ => store_lanes(&acc, &inverse, base, out),
+            match_target! {
+                "x86_64+avx512f" => {
+                    // SAFETY: this version runs only where AVX-512F was detected.
+                    let (p, store) = unsafe {
+                        (x86_avx512::lane_coordinates(points), StoreAvx512::new(base, out))
+                    };
+                    $dispatch(&p, (xs, ys, zs), inv_radius2, rows, (power, 0), store)
                 }
-                total
-            };
-            match power {
-                Power::Fast(FastOrder { whole: 2, quarters: 0 }) => {
-                    finish($sums(p, c, inv_radius2, rows, |d2, _| d2.map(|d| d * d)))
-                }
-                Power::Fast(FastOrder { whole, quarters }) => match quarters {
-                    0 => finish($sums(p, c, inv_radius2, rows, |d2, _| {
-                        fast_lane_power::<0>(d2, whole)
-                    })),
-                    1 => finish($sums(p, c, inv_radius2, rows, |d2, _| {
-                        fast_lane_power::<1>(d2, whole)
-                    })),
-                    2 => finish($sums(p, c, inv_radius2, rows, |d2, _| {
-                        fast_lane_power::<2>(d2, whole)
-                    })),
-                    _ => finish($sums(p, c, inv_radius2, rows, |d2, _| {
-                        fast_lane_power::<3>(d2, whole)
-                    })),
-                },
-                Power::Given(q) => finish($sums(p, c, inv_radius2, rows, |_, i| {
-                    let mut lanes = [0.0; LANES];
-                    lanes.copy_from_slice(&q[i * LANES..(i + 1) * LANES]);
-                    lanes
-                })),
+                _ => $narrow(points, xs, ys, zs, inv_radius2, power, rows, base, out),
             }
+        }
+
+        /// [`$name`] without AVX-512: the sums [`NARROW_LANES`] lanes at a time, each lane's
+        /// result the same as [`$name`]'s (a function of its own so that the tests run it
+        /// on any processor).
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        fn $narrow(
+            points: &[DVec3],
+            xs: &[f64],
+            ys: &[f64],
+            zs: &[f64],
+            inv_radius2: f64,
+            power: Power,
+            rows: &[[f64; $w]],
+            base: &[f64; MAX_ATTRIBUTES],
+            out: &mut [Attributes],
+        ) -> [f64; LANES] {
+            let p = lane_coordinates(points);
+            let mut acc = [[0.0; LANES]; $w];
+            let mut total = [0.0; LANES];
+            for first in (0..LANES).step_by(NARROW_LANES) {
+                let part: [[f64; NARROW_LANES]; 3] =
+                    std::array::from_fn(|axis| std::array::from_fn(|l| p[axis][first + l]));
+                let sink = MergeInto {
+                    acc: &mut acc,
+                    total: &mut total,
+                    first,
+                };
+                $dispatch(&part, (xs, ys, zs), inv_radius2, rows, (power, first), sink);
+            }
+            let inverse = total.map(|t| 1.0 / t);
+            store_lanes(&acc, &inverse, base, out);
+            total
         }
     };
 }
 
-lanes!(lanes16, lanes16_sums, 16, 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
-lanes!(lanes24, lanes24_sums, 24, 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23);
+lanes!(lanes16, lanes16_narrow, lanes16_sums, lanes16_dispatch, 16, 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
+lanes!(lanes24, lanes24_narrow, lanes24_sums, lanes24_dispatch, 24, 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23);
 
 /// Kernels `Σ_i c_i · row_i` over point-major attribute rows of width `$w`.
 macro_rules! accumulate {
@@ -725,6 +834,123 @@ mod tests {
             check::<24>();
         } else {
             eprintln!("no AVX-512 here: its store of the lanes is not tested");
+        }
+    }
+
+    #[test]
+    fn the_kernels_narrow_lanes_give_each_lane_what_the_wide_ones_do_bit_for_bit() {
+        let n = 13;
+        let controls: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let t = i as f64;
+                [(t * 1.7).sin() * 3.0, (t * 0.9).cos() * 2.0, t * 0.3 - 1.0]
+            })
+            .collect();
+        let [xs, ys, zs] = [0, 1, 2].map(|a| controls.iter().map(|c| c[a]).collect::<Vec<_>>());
+        let rows16: Vec<[f64; 16]> = (0..n)
+            .map(|i| std::array::from_fn(|k| ((i * 16 + k) as f64 * 0.61).sin()))
+            .collect();
+        let rows24: Vec<[f64; 24]> = (0..n)
+            .map(|i| std::array::from_fn(|k| ((i * 24 + k) as f64 * 0.43).cos()))
+            .collect();
+        let base = std::array::from_fn(|k| k as f64 * 0.05);
+        let points: Vec<DVec3> = (0..LANES)
+            .map(|l| DVec3::new(l as f64 * 0.7 - 2.0, (l as f64).sin(), 0.2 * l as f64))
+            .collect();
+        let blank = Attributes {
+            values: [f64::NAN; MAX_ATTRIBUTES],
+        };
+        let same = |a: &[Attributes], b: &[Attributes]| {
+            a.iter().zip(b).all(|(x, y)| {
+                x.values
+                    .iter()
+                    .zip(&y.values)
+                    .all(|(u, v)| u.to_bits() == v.to_bits())
+            })
+        };
+        for count in [1, 3, LANES] {
+            let points = &points[..count];
+            let mut q = vec![0.0; n * LANES];
+            lane_real_powers(points, &xs, &ys, &zs, 0.8, 2.3, &mut q);
+            let powers = [
+                Power::Fast(FastOrder {
+                    whole: 2,
+                    quarters: 0,
+                }),
+                Power::Fast(FastOrder {
+                    whole: 3,
+                    quarters: 0,
+                }),
+                Power::Fast(FastOrder {
+                    whole: 2,
+                    quarters: 2,
+                }),
+                Power::Fast(FastOrder {
+                    whole: 0,
+                    quarters: 1,
+                }),
+                Power::Fast(FastOrder {
+                    whole: 1,
+                    quarters: 3,
+                }),
+                Power::Given(&q),
+            ];
+            for power in powers {
+                let (mut wide, mut narrow) = ([blank; LANES], [blank; LANES]);
+                let a = lanes16(
+                    points,
+                    &xs,
+                    &ys,
+                    &zs,
+                    0.8,
+                    power,
+                    &rows16,
+                    &base,
+                    &mut wide[..count],
+                );
+                let b = lanes16_narrow(
+                    points,
+                    &xs,
+                    &ys,
+                    &zs,
+                    0.8,
+                    power,
+                    &rows16,
+                    &base,
+                    &mut narrow[..count],
+                );
+                assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "{power:?}");
+                assert!(same(&wide, &narrow), "{count} points, {power:?}");
+                let (mut wide, mut narrow) = ([blank; LANES], [blank; LANES]);
+                lanes24(
+                    points,
+                    &xs,
+                    &ys,
+                    &zs,
+                    0.8,
+                    power,
+                    &rows24,
+                    &base,
+                    &mut wide[..count],
+                );
+                lanes24_narrow(
+                    points,
+                    &xs,
+                    &ys,
+                    &zs,
+                    0.8,
+                    power,
+                    &rows24,
+                    &base,
+                    &mut narrow[..count],
+                );
+                assert!(same(&wide, &narrow), "{count} points, {power:?}");
+                assert!(
+                    wide[..count]
+                        .iter()
+                        .all(|a| a.values.iter().all(|v| v.is_finite()))
+                );
+            }
         }
     }
 
