@@ -42,8 +42,8 @@ for line in open(sys.argv[2]):
     _, order, n, rate = line.split()
     theirs[(order, int(n))] = float(rate)
 # FLOPs per pair as the formulas are written: |p − c|² / r² (9), (d²)^k and 1/(1 + ·) (3;
-# the other orders' square roots or exp(k ln d²) counted the same), the sum and the normalisation (2), 16 attributes
-# times a multiply-add (32).
+# the other orders' square roots or exp(k ln d²) counted the same), the sum and the
+# normalisation (2), 16 attributes times a multiply-add (32).
 flops_per_pair = 46
 mhz = max(float(l.split(":")[1]) for l in open("/proc/cpuinfo") if l.startswith("cpu MHz"))
 cores = sum(1 for l in open("/proc/cpuinfo") if l.startswith("processor"))

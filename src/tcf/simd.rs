@@ -2,7 +2,8 @@
 //! (AVX-512, AVX2 + FMA, the x86-64 baseline) with the best one chosen at run time.
 //!
 //! This is the one place tcf allows `unsafe`: the `multiversion` macro calls a function
-//! compiled with extra target features only after detecting them. Every loop here is
+//! compiled with extra target features only after detecting them, and the AVX-512 steps
+//! around the lane kernels load and store whole vectors through pointers. Every loop here is
 //! element-wise or reduces with a fixed set of accumulators, and Rust never contracts
 //! `a * b + c` into a fused multiply-add on its own: where a kernel wants one it says
 //! `mul_add`, which is exactly rounded on every target (one instruction with FMA, the C
@@ -625,8 +626,8 @@ macro_rules! lanes {
             (acc, total)
         }
 
-        /// [`$sums`] for the lanes `first..first + L` of a group, with the power chosen, handed
-        /// to `sink` where they are made: merged first into one set of sums, each power's
+        /// The sums above for the lanes `first..first + L` of a group, with the power chosen,
+        /// handed to `sink` where they are made: merged first into one set of sums, each power's
         /// were copied there through memory.
         #[inline(always)]
         fn $dispatch<const L: usize, S: SumsSink<L, $w>>(
@@ -699,9 +700,9 @@ macro_rules! lanes {
             }
         }
 
-        /// [`$name`] without AVX-512: the sums [`NARROW_LANES`] lanes at a time, each lane's
-        /// result the same as [`$name`]'s (a function of its own so that the tests run it
-        /// on any processor).
+        /// The kernel above without AVX-512: the sums [`NARROW_LANES`] lanes at a time, each
+        /// lane's result the same as with AVX-512 (a function of its own so that the tests
+        /// run it on any processor).
         #[inline(always)]
         #[allow(clippy::too_many_arguments)]
         fn $narrow(

@@ -56,16 +56,18 @@ impl FastOrder {
         })
     }
 
-    /// `(d²)^k` for one `d2` given `(d²)^whole` in `integer_power`.
+    /// `(d²)^k` for one `d2` given `(d²)^whole` in `integer_power`: only the roots the
+    /// quarters need are taken.
     #[inline(always)]
     pub fn with_roots(self, integer_power: f64, d2: f64) -> f64 {
-        let half = d2.sqrt();
-        let quarter = half.sqrt();
         match self.quarters {
             0 => integer_power,
-            1 => integer_power * quarter,
-            2 => integer_power * half,
-            _ => integer_power * half * quarter,
+            1 => integer_power * d2.sqrt().sqrt(),
+            2 => integer_power * d2.sqrt(),
+            _ => {
+                let half = d2.sqrt();
+                integer_power * half * half.sqrt()
+            }
         }
     }
 }
