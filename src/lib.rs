@@ -46,12 +46,14 @@
 
 pub mod cli;
 pub mod colour;
+pub mod dataset;
 pub mod error;
 pub mod fit;
 pub mod geometry;
 pub mod io;
 pub mod observe;
 pub mod project;
+pub mod random;
 pub mod render;
 pub mod simulate;
 pub mod tcf;

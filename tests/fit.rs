@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Command;
 
 use crate::common::{SINE, TURNED, simulate, sphere_scene};
-use tcf::fit::dataset::Dataset;
+use tcf::dataset::Dataset;
 use tcf::fit::observations::{Observations, SamplingSettings};
 use tcf::fit::problem::{GeometricProblem, Layout, ResidualSettings};
 use tcf::fit::weights::Weighting;

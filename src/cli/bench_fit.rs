@@ -14,8 +14,8 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 
+use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::fit::dataset::Dataset;
 use crate::fit::lm::{LevenbergMarquardt, minimise};
 use crate::fit::observations::{Observations, SamplingSettings};
 use crate::fit::problem::{GeometricProblem, Layout, ResidualSettings};

@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::fit::dataset::Dataset;
 use crate::fit::lm::Termination;
 use crate::fit::{FitControl, FitOutcome, fit};
 use crate::io::{create_dir, write_json, write_text};

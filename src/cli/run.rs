@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::fit::dataset::Dataset;
 use crate::verify::FitRecord;
 
 /// Arguments of `tcf run`.

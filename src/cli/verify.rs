@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 
+use crate::dataset::Dataset;
 use crate::error::Result;
-use crate::fit::dataset::Dataset;
 use crate::io::{create_dir, parse_json, read_text, write_json, write_text};
 use crate::tcf::ControlSet;
 use crate::verify::{FitRecord, Verification, report, verify};

@@ -16,15 +16,14 @@
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use crate::colour::linear_to_srgb;
+use crate::colour::{linear_to_srgb, rgb_srgb_to_linear};
+use crate::dataset::Dataset;
 use crate::error::Result;
 use crate::observe::back_project;
 use crate::render::{Effects, light_factor, shadow_offset};
-use crate::tcf::{Scratch, Tcf};
+use crate::tcf::{ControlSet, Scratch, Tcf};
 
 use super::weights::Weighting;
-
-use super::dataset::Dataset;
 
 /// Share of the largest support (Σ of a colour's design entries) below which a colour is
 /// taken as unseen.
@@ -43,6 +42,14 @@ pub struct ColourSample {
     pub shading: f64,
     /// Observed linear colour.
     pub observed: [f64; 3],
+}
+
+/// Every control point's palette colour 1 or 2 (`palette`), linear.
+pub fn linear_palette(set: &ControlSet, palette: u8) -> Vec<[f64; 3]> {
+    set.control_points
+        .iter()
+        .map(|p| rgb_srgb_to_linear(if palette == 1 { p.colour1 } else { p.colour2 }))
+        .collect()
 }
 
 /// The pixel stride of the colour samples: `solver.colour_stride_px`, widened for every

@@ -33,6 +33,15 @@ pub trait NormalEquations {
     fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, Error>;
 }
 
+impl<T: NormalEquations + ?Sized> NormalEquations for &T {
+    fn cost(&self, x: &DVector<f64>) -> Result<f64, Error> {
+        (**self).cost(x)
+    }
+    fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, Error> {
+        (**self).linearise(x)
+    }
+}
+
 /// A problem linearised at a point.
 pub struct Linearisation {
     /// Cost.

@@ -15,11 +15,11 @@ use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::weights::{WeightTable, Weighting};
+use crate::dataset::Dataset;
 use crate::geometry::camera::PosedCamera;
 use crate::observe::{back_project, image_rows};
 
-use super::dataset::Dataset;
+use super::weights::{WeightTable, Weighting};
 
 /// One sample on the surface.
 #[derive(Debug, Clone, Copy, PartialEq)]

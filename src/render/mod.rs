@@ -7,6 +7,7 @@
 //! Images are linear RGB, row-major from the top-left pixel; pixel (x, y) covers
 //! `[x, x+1) × [y, y+1)` in COLMAP's pixel coordinates, so its centre is (x + ½, y + ½).
 
+pub mod camera_effects;
 pub mod scene;
 
 use glam::{DVec2, DVec3};

@@ -31,7 +31,8 @@ use crate::project::Annotations;
 use crate::render::Renderer;
 use crate::tcf::Scratch;
 
-use super::{crests, random};
+use super::crests;
+use crate::random;
 
 /// Smallest |cos| between the view ray and the surface normal for a drawable pixel (75°
 /// from the normal): beyond it a vein's image direction is ill-defined.

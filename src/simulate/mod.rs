@@ -22,14 +22,13 @@
 //! to the byte whatever the thread count.
 
 pub mod annotate;
-pub mod camera_effects;
 pub mod crests;
-pub mod random;
 
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::dataset::annotation_paths;
 use crate::error::{InputError, Result};
 use crate::io::image::write_srgb8;
 use crate::io::{colmap, labelme, write_atomically, write_json, write_text};
@@ -37,33 +36,13 @@ use crate::project::{FitField, Project};
 use crate::render::Scene;
 use crate::render::scene::find_mesh;
 use crate::tcf::{ControlPoint, ControlSet};
-use crate::texture::{PatternParams, TextureKind};
+use crate::texture::TextureKind;
 
+use crate::render::camera_effects::{self, CameraEffects};
 use annotate::{StrokeKind, annotate};
-use camera_effects::CameraEffects;
 
 /// The version of `simulation.json`.
 pub const SIMULATION_RECORD_VERSION: u32 = 1;
-
-/// The crest level of a texture's veins, `φ ≡ level (mod 1)` (SPEC §4): ¼ for sine and
-/// marble (where v = 1), the centre of a band for stripes, the ring boundary 0 for wood
-/// (where v jumps from 1 to 0); `None` for checker.
-pub fn crest_level(kind: TextureKind, params: &PatternParams) -> Option<f64> {
-    match kind {
-        TextureKind::Sine | TextureKind::Marble => Some(0.25),
-        TextureKind::Stripes => Some(params.stripe_crest()),
-        TextureKind::Wood => Some(0.0),
-        TextureKind::Checker => None,
-    }
-}
-
-/// The crest level a set's strokes follow: that of its first control point with a vein
-/// texture.
-pub fn set_crest_level(set: &ControlSet, params: &PatternParams) -> Option<f64> {
-    set.control_points
-        .iter()
-        .find_map(|p| crest_level(p.texture, params))
-}
 
 /// The starting set a user would have: `truth` with the fields being fitted back at their
 /// defaults, and no uncertainties or fit summary.
@@ -138,16 +117,6 @@ pub struct SimulationRecord {
     /// Per photograph, in images.txt order.
     pub photos: Vec<PhotoRecord>,
 }
-
-/// The labelme file of image `name`: `annotations/<name>` with the extension `.json`, and
-/// the image's path relative to that file's folder.
-pub fn annotation_paths(name: &str) -> (PathBuf, String) {
-    let relative = Path::new("annotations").join(Path::new(name).with_extension("json"));
-    let depth = Path::new(name).components().count();
-    let image_path = format!("{}images/{name}", "../".repeat(depth));
-    (relative, image_path)
-}
-
 /// Writes the dataset of `scene` under `seed` into `out` (created if needed; must not be
 /// the scene folder). `on_row` is called once per rendered row.
 pub fn simulate(
@@ -198,7 +167,7 @@ pub fn simulate(
 
     let renderer = scene.renderer();
     let effects = CameraEffects::from_photos(&project.photos);
-    let crest = set_crest_level(&scene.controls, &project.pattern);
+    let crest = scene.controls.crest_level(&project.pattern);
     let mut photos = Vec::new();
     for (index, (image, name)) in scene.model.images.iter().zip(&names).enumerate() {
         let Some(camera) = scene.model.posed_camera(image) else {
@@ -259,24 +228,6 @@ pub fn simulate(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn annotation_files_mirror_image_names() {
-        assert_eq!(
-            annotation_paths("img_000.png"),
-            (
-                PathBuf::from("annotations/img_000.json"),
-                "../images/img_000.png".into()
-            )
-        );
-        assert_eq!(
-            annotation_paths("north/a.b.jpg"),
-            (
-                PathBuf::from("annotations/north/a.b.json"),
-                "../../images/north/a.b.jpg".into()
-            )
-        );
-    }
 
     #[test]
     fn the_start_resets_only_fitted_fields() {

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::colour::Rgb;
 use crate::error::{InputError, Result};
-use crate::texture::TextureKind;
+use crate::texture::{PatternParams, TextureKind};
 
 /// The control-set format version this build reads and writes.
 pub const CONTROL_SET_VERSION: u32 = 1;
@@ -116,6 +116,14 @@ fn default_radius() -> f64 {
 }
 
 impl ControlSet {
+    /// The crest level the set's strokes follow (SPEC §4): that of its first control
+    /// point with a vein texture ([`TextureKind::crest_level`]); `None` without one.
+    pub fn crest_level(&self, params: &PatternParams) -> Option<f64> {
+        self.control_points
+            .iter()
+            .find_map(|p| p.texture.crest_level(params))
+    }
+
     /// Reads and validates a control set from a JSON file.
     pub fn read(path: &Path) -> Result<Self> {
         Ok(Self::from_json(&crate::io::read_text(path)?, path)?)

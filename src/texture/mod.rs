@@ -54,6 +54,18 @@ impl TextureKind {
     pub fn uses_turbulence(self) -> bool {
         matches!(self, TextureKind::Marble | TextureKind::Wood)
     }
+
+    /// The crest level of the texture's veins, `φ ≡ level (mod 1)` (SPEC §4): ¼ for sine
+    /// and marble (where v = 1), the centre of a band for stripes, the ring boundary 0 for
+    /// wood (where v jumps from 1 to 0); `None` for checker.
+    pub fn crest_level(self, params: &PatternParams) -> Option<f64> {
+        match self {
+            TextureKind::Sine | TextureKind::Marble => Some(0.25),
+            TextureKind::Stripes => Some(params.stripe_crest()),
+            TextureKind::Wood => Some(0.0),
+            TextureKind::Checker => None,
+        }
+    }
 }
 
 /// Settings of the patterns that a scene may change (SPEC §4 leaves them to the scene).

@@ -20,14 +20,14 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::colour::linear_to_srgb8;
+use crate::dataset::Dataset;
 use crate::error::Result;
-use crate::fit::dataset::Dataset;
 use crate::fit::lm::Termination;
 use crate::fit::{Spread, StageSummary, Unobservable, measure_strokes};
 use crate::io::image::{Format, encode_rgb8, write_rgb8_png};
 use crate::project::FitField;
+use crate::render::camera_effects::{self, CameraEffects};
 use crate::render::{Effects, Renderer};
-use crate::simulate::camera_effects::{self, CameraEffects};
 use crate::tcf::{ControlSet, Tcf};
 
 use image_metrics::{ColourComparison, ColourMetrics, compare, object_mask};

@@ -92,10 +92,19 @@ pub struct Dataset {
     pub truth: Option<ControlSet>,
 }
 
+/// The labelme file of image `name`: `annotations/<name>` with the extension `.json`, and
+/// the image's path relative to that file's folder.
+pub fn annotation_paths(name: &str) -> (PathBuf, String) {
+    let relative = Path::new("annotations").join(Path::new(name).with_extension("json"));
+    let depth = Path::new(name).components().count();
+    let image_path = format!("{}images/{name}", "../".repeat(depth));
+    (relative, image_path)
+}
+
 /// The labelme file of image `name` in `dir`: `annotations/<name>.json` (the name's folders
 /// kept), else `annotations/<file stem>.json`.
 fn annotation_file(dir: &Path, name: &str) -> Option<PathBuf> {
-    let (mirrored, _) = crate::simulate::annotation_paths(name);
+    let (mirrored, _) = annotation_paths(name);
     let stem = Path::new(name)
         .file_stem()
         .map(|s| Path::new("annotations").join(Path::new(s).with_extension("json")));
@@ -184,6 +193,24 @@ impl Dataset {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn annotation_files_mirror_image_names() {
+        assert_eq!(
+            annotation_paths("img_000.png"),
+            (
+                PathBuf::from("annotations/img_000.json"),
+                "../images/img_000.png".into()
+            )
+        );
+        assert_eq!(
+            annotation_paths("north/a.b.jpg"),
+            (
+                PathBuf::from("annotations/north/a.b.json"),
+                "../../images/north/a.b.jpg".into()
+            )
+        );
+    }
 
     #[test]
     fn polygons_contain_their_inside() {

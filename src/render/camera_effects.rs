@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use crate::colour::Rgb;
 use crate::project::Photos;
 
-use super::random;
+use crate::random;
 
 /// The camera effects of a simulation, validated.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,0 +1,102 @@
+//! **Colours**: every control point's palette colours in closed form from the
+//! photographs' pixels, the geometry held as fitted ([`crate::fit::colours`]: linear least
+//! squares of `f · ((1 − v) Σ w_i c1_i + v Σ w_i c2_i)`, one Cholesky for the three
+//! channels, reweighted by Huber weights), with their standard deviations in sRGB.
+//!
+//! Comes last: the colours are linear once the geometry is fixed, and the geometry does
+//! not depend on them (the pixel stage held its own palette, solved the same way).
+
+use std::time::Instant;
+
+use crate::colour::rgb_linear_to_srgb;
+use crate::error::Result;
+use crate::project::FitField;
+use crate::tcf::Tcf;
+
+use super::{FitState, Stage};
+use crate::fit::colours::{colour_samples, linear_palette, solve_colours, srgb_sigma};
+use crate::fit::context::FitContext;
+use crate::fit::summary::{StageSummary, Unobservable};
+
+/// The palette's closed-form fit.
+pub struct Colours;
+
+impl Stage for Colours {
+    fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
+        let clock = Instant::now();
+        let (fit1, fit2) = (fit.has(FitField::Colour1), fit.has(FitField::Colour2));
+        // The pixels the pixel stage compared, if it ran.
+        let samples = match state.pixels.take() {
+            Some(data) => data.samples,
+            None => colour_samples(fit.dataset, fit.colour_stride)?,
+        };
+        let set = &mut state.set;
+        let tcf = Tcf::new(set, fit.project().pattern);
+        let (start1, start2) = (linear_palette(set, 1), linear_palette(set, 2));
+        let solved = solve_colours(
+            &tcf,
+            &fit.weighting(set),
+            &samples,
+            &start1,
+            &start2,
+            fit1,
+            fit2,
+        );
+        let uncertainty = &mut state.uncertainty;
+        for (j, p) in set.control_points.iter_mut().enumerate() {
+            p.colour1 = rgb_linear_to_srgb(solved.colour1[j]);
+            p.colour2 = rgb_linear_to_srgb(solved.colour2[j]);
+            let to_srgb = |linear: [f64; 3], sigma: Option<f64>| {
+                linear.map(|v| sigma.map(|s| srgb_sigma(v, s)))
+            };
+            let fitted = [
+                (
+                    fit1,
+                    FitField::Colour1,
+                    solved.colour1[j],
+                    solved.colour1_sigma[j],
+                ),
+                (
+                    fit2,
+                    FitField::Colour2,
+                    solved.colour2[j],
+                    solved.colour2_sigma[j],
+                ),
+            ];
+            for (fitted, field, colour, sigma) in fitted {
+                if !fitted {
+                    continue;
+                }
+                let u = &mut uncertainty.per_point[j];
+                let value = Some(to_srgb(colour, sigma));
+                match field {
+                    FitField::Colour1 => u.colour1 = value,
+                    _ => u.colour2 = value,
+                }
+                if sigma.is_none() {
+                    uncertainty
+                        .unobservable
+                        .extend((0..3).map(|component| Unobservable {
+                            control_point: j,
+                            field,
+                            component,
+                        }));
+                }
+            }
+        }
+        state.colour_rms = Some(solved.rms);
+        state.colour_samples = solved.samples;
+        state.log.push(StageSummary {
+            name: "colours".into(),
+            parameters: set.control_points.len() * 3 * (usize::from(fit1) + usize::from(fit2)),
+            residuals: 3 * solved.samples,
+            iterations: 4,
+            start_cost: 0.0,
+            end_cost: 0.5 * 3.0 * solved.samples as f64 * solved.rms * solved.rms,
+            termination: None,
+            cost_history: Vec::new(),
+            seconds: clock.elapsed().as_secs_f64(),
+        });
+        Ok(state)
+    }
+}

@@ -1,0 +1,125 @@
+//! **Pixels**: the geometry of the last geometric stage again, from the strokes and the
+//! photographs' pixels together. Every colour sample is three residuals, the model's
+//! linear colour `f · ((1 − v) C1 + v C2)` less the observed one, over three times the
+//! palette fit's robust RMS, with the stage's loss; the palette is held at its closed-form
+//! solution for the geometry so far ([`crate::fit::colours::solve_colours`]) and solved
+//! again between rounds, until a round lowers the cost by less than
+//! [`PIXEL_ROUND_TOLERANCE`] or [`PIXEL_ROUNDS`] have run.
+//!
+//! It comes after the crests, which put the geometry within the pixels' basin (a sine's
+//! pixels have minima at every whole period, and no coarse image level widens them), and
+//! before the observability, which the pixels sharpen. Turbulent sets skip it: the noise
+//! that the strokes cannot pin down dominates their pixels.
+
+use crate::error::Result;
+use crate::project::FitField;
+use crate::tcf::Tcf;
+
+use super::{FitState, Stage};
+use crate::fit::colours::{ColourSample, colour_samples, linear_palette, solve_colours};
+use crate::fit::context::FitContext;
+use crate::fit::problem::{GeometricProblem, Photometric};
+use crate::fit::weights::WeightTable;
+
+/// Rounds of the pixel stage at most: geometry with the palette held, then the palette.
+const PIXEL_ROUNDS: usize = 3;
+
+/// The pixel stage ends when a round lowers its cost by less than this share.
+const PIXEL_ROUND_TOLERANCE: f64 = 1e-3;
+
+/// Scale of the pixel residuals in units of the palette fit's robust RMS.
+const PIXEL_SCALE_RMS: f64 = 3.0;
+
+/// A palette, linear: every control point's colour1, and every one's colour2.
+pub type Palette = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+
+/// The pixels of the pixel stage, their weights, and the scale and palette of its last
+/// round.
+pub struct PixelSamples {
+    /// The pixels.
+    pub samples: Vec<ColourSample>,
+    /// The control points' weights at their surface points.
+    table: WeightTable,
+    /// Scale of a pixel's colour residual, linear units.
+    scale: f64,
+    /// The palette of the last round, linear.
+    pub palette: Palette,
+}
+
+impl PixelSamples {
+    /// `problem` with these pixels as residuals too, with weight `weight` against the
+    /// strokes and the palette `palette` (linear) held.
+    pub fn attach<'a>(
+        &'a self,
+        mut problem: GeometricProblem<'a>,
+        palette: Palette,
+        weight: f64,
+    ) -> GeometricProblem<'a> {
+        problem.photometric = Some(Photometric {
+            samples: &self.samples,
+            weights: &self.table,
+            colour1: palette.0,
+            colour2: palette.1,
+            scale: self.scale,
+            weight,
+        });
+        // The far field again, now with the pixels.
+        problem.with_far_field()
+    }
+}
+
+/// The pixel stage's rounds.
+pub struct PixelRounds;
+
+impl Stage for PixelRounds {
+    fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
+        let solver = fit.solver();
+        let samples = colour_samples(fit.dataset, fit.colour_stride)?;
+        let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
+        let mut data = PixelSamples {
+            table: fit.weighting(&state.set).table(&positions),
+            samples,
+            scale: 0.0,
+            palette: (Vec::new(), Vec::new()),
+        };
+        for round in 1..=PIXEL_ROUNDS {
+            if data.samples.is_empty() || fit.control.interrupted() {
+                break;
+            }
+            let palette = solve_colours(
+                &Tcf::new(&state.set, fit.project().pattern),
+                &fit.weighting(&state.set),
+                &data.samples,
+                &linear_palette(&state.set, 1),
+                &linear_palette(&state.set, 2),
+                fit.has(FitField::Colour1),
+                fit.has(FitField::Colour2),
+            );
+            // Three times the colours' robust RMS: the loss bends only for pixels the
+            // model does not explain (highlights, stains, occluders).
+            data.scale = (PIXEL_SCALE_RMS * palette.rms).max(1e-4);
+            data.palette = (palette.colour1, palette.colour2);
+            let problem = data.attach(
+                fit.problem(
+                    &state.free,
+                    &state.set,
+                    Some(solver.levels),
+                    fit.full_octaves(),
+                ),
+                data.palette.clone(),
+                solver.photometric_weight,
+            );
+            let (x, summary) = fit.solve(&format!("pixels {round}"), &problem)?;
+            state.set = problem.set_at(&x);
+            let settled =
+                summary.start_cost - summary.end_cost <= PIXEL_ROUND_TOLERANCE * summary.start_cost;
+            state.log.push(summary);
+            if settled {
+                break;
+            }
+        }
+        state.colour_samples = data.samples.len();
+        state.pixels = Some(data);
+        Ok(state)
+    }
+}

@@ -1,0 +1,236 @@
+//! What a fit reports (`summary.json`, SPEC §5): per stage its parameters, residuals,
+//! iterations, costs and time; the observations used and dropped; the parameters the
+//! observations do not determine; the residuals per photograph; and, for synthetic data,
+//! the errors against the truth.
+
+use serde::Serialize;
+
+use crate::project::FitField;
+use crate::tcf::ControlSet;
+
+use super::lm::Termination;
+use super::observations::Dropped;
+
+/// The summary.json format version.
+pub const SUMMARY_VERSION: u32 = 1;
+
+/// One stage of the fit.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct StageSummary {
+    /// What it fitted.
+    pub name: String,
+    /// Parameters.
+    pub parameters: usize,
+    /// Residuals.
+    pub residuals: usize,
+    /// Iterations.
+    pub iterations: u64,
+    /// Cost at the start and the end.
+    pub start_cost: f64,
+    /// Cost at the end.
+    pub end_cost: f64,
+    /// Why it stopped (`null` for closed-form stages).
+    pub termination: Option<Termination>,
+    /// Cost after every iteration, the start first.
+    pub cost_history: Vec<f64>,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// A parameter the observations do not determine.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct Unobservable {
+    /// Control-point index.
+    pub control_point: usize,
+    /// The field.
+    pub field: FitField,
+    /// The component (0–2; 0 for turbulence).
+    pub component: usize,
+}
+
+/// Observation counts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObservationSummary {
+    /// Strokes read.
+    pub strokes: usize,
+    /// Direction samples used.
+    pub direction_samples: usize,
+    /// Level samples used.
+    pub level_samples: usize,
+    /// Colour samples used by the colours' fit, or by the pixel stage when the colours are
+    /// not fitted (0: neither ran).
+    pub colour_samples: usize,
+    /// Spacing of the direction samples along the strokes, pixels
+    /// (`solver.sample_spacing_px`, or wider where `solver.max_direction_samples` binds).
+    pub sample_spacing_px: f64,
+    /// Pixel stride of the colour samples (`solver.colour_stride_px`, or wider where
+    /// `solver.max_colour_samples` binds).
+    pub colour_stride_px: u32,
+    /// What was dropped and why.
+    pub dropped: Dropped,
+    /// Control points whose weights are kept at each sample (`null`: all).
+    pub nearest: Option<u32>,
+    /// The weight the truncation leaves out (all 0 when every point is kept).
+    pub neglected_weight: NeglectedWeight,
+}
+
+/// The weight left out by keeping only the nearest control points, over the direction
+/// and level samples.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NeglectedWeight {
+    /// The largest bound.
+    pub bound_max: f64,
+    /// The mean bound.
+    pub bound_mean: f64,
+    /// The largest weight left out, computed exactly at up to a thousand samples per kind.
+    pub measured_max: f64,
+    /// Its mean.
+    pub measured_mean: f64,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FitSummary {
+    /// Format version.
+    pub version: u32,
+    /// Whether every stage converged.
+    pub converged: bool,
+    /// Why the last iterative stage stopped.
+    pub termination: Option<Termination>,
+    /// The stages, in order.
+    pub stages: Vec<StageSummary>,
+    /// Observations.
+    pub observations: ObservationSummary,
+    /// Parameters not determined by the observations.
+    pub unobservable: Vec<Unobservable>,
+    /// How uncertainties were found: `"covariance"` (the pseudo-inverse of the normal
+    /// matrix, or above 1 500 geometric parameters the inverse of its sparse factor on the
+    /// observable parameters) or, should that sparse factorisation fail, `"diagonal"`
+    /// (σ/√(JᵀJ)_ii, which ignores correlations and so understates them).
+    pub uncertainty: &'static str,
+    /// RMS of the colour residuals, linear units (`null` without a colour stage).
+    pub colour_rms: Option<f64>,
+    /// Where the dataset has a `truth.json`: the fit's errors against the Cramér–Rao bound.
+    pub against_truth: Option<AgainstTruth>,
+    /// Residuals at the fitted set, per photograph.
+    pub photos: Vec<PhotoResiduals>,
+    /// Total wall time, seconds.
+    pub seconds: f64,
+}
+
+/// The geometric parameters' errors against the truth, in units of their Cramér–Rao
+/// bound: the standard deviation `σ (JᵀJ)⁺` at the truth (J the robustly weighted
+/// Jacobian there, σ² the residual variance there). For an efficient estimator the
+/// z-scores `(fitted − true) / bound` are standard normal: RMS 1, median |z| 0.67.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgainstTruth {
+    /// Observable parameters compared.
+    pub parameters: usize,
+    /// RMS of the z-scores.
+    pub rms_z: Option<f64>,
+    /// Median |z|.
+    pub median_abs_z: Option<f64>,
+    /// Per parameter: control point, field, component, error (file units: degrees, scale
+    /// ratio − 1, mesh units) and z-score.
+    pub errors: Vec<ParameterError>,
+}
+
+/// One parameter's error against the truth.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParameterError {
+    /// Control-point index.
+    pub control_point: usize,
+    /// Field.
+    pub field: FitField,
+    /// Component.
+    pub component: usize,
+    /// Fitted minus true, in file units (degrees for rotation, relative for scale).
+    pub error: f64,
+    /// Error over its Cramér–Rao bound.
+    pub z: f64,
+}
+
+/// Median and 95th percentile of a set of values (`null` when empty).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Spread {
+    /// Values.
+    pub count: usize,
+    /// Median.
+    pub median: Option<f64>,
+    /// 95th percentile.
+    pub p95: Option<f64>,
+}
+
+impl Spread {
+    /// The spread of the finite values.
+    pub fn of(values: &[f64]) -> Self {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+                .copied()
+        };
+        Self {
+            count: v.len(),
+            median: at(0.5),
+            p95: at(0.95),
+        }
+    }
+}
+
+/// The residuals of one photograph at the fitted set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PhotoResiduals {
+    /// The image NAME.
+    pub name: String,
+    /// Strokes read.
+    pub strokes: usize,
+    /// Angles between strokes and fitted vein directions, degrees.
+    pub direction_deg: Spread,
+    /// Distances of stroke vertices from their vein, pixels.
+    pub level_px: Spread,
+    /// Strokes (indices in the photograph's labelme file) the fitted texture does not
+    /// explain: their median direction error is beyond where the robust loss gives them
+    /// a fifth of a good stroke's weight.
+    pub unexplained_strokes: Vec<usize>,
+}
+
+/// A fitted set and its summary.
+pub struct FitOutcome {
+    /// The fitted control set, with uncertainties and a `fit` summary.
+    pub controls: ControlSet,
+    /// The summary.
+    pub summary: FitSummary,
+}
+
+/// The stages run so far, and how the iterative ones stopped.
+#[derive(Debug, Clone)]
+pub struct StageLog {
+    /// The stages, in order.
+    pub stages: Vec<StageSummary>,
+    /// Whether every iterative stage converged.
+    pub converged: bool,
+    /// Why the last iterative stage stopped.
+    pub termination: Option<Termination>,
+}
+
+impl Default for StageLog {
+    fn default() -> Self {
+        Self {
+            stages: Vec::new(),
+            converged: true,
+            termination: None,
+        }
+    }
+}
+
+impl StageLog {
+    /// Appends a stage; an iterative one's termination joins the log's.
+    pub fn push(&mut self, stage: StageSummary) {
+        if let Some(t) = stage.termination {
+            self.converged &= t.converged();
+            self.termination = Some(t);
+        }
+        self.stages.push(stage);
+    }
+}
