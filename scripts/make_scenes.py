@@ -199,7 +199,8 @@ def ring(name, radius, height, count, elevation, suffix=".png"):
 
 def simulation_scenes():
     """The round-trip scenes of `tcf simulate` (data/scenes/): a column drum in marble, a slab
-    in wood, a sphere in sine, a slab with a winding past 360 degrees, and a real scan."""
+    in wood, a sphere in sine, a slab with a winding past 360 degrees, and a real scan; then
+    the hard scenes."""
     photo = {"shading": {"model": "lambert", "ambient": 0.4, "diffuse": 0.6, "direction": [0.3, -0.5, 0.81]},
              "noise_sigma": 0.01, "antialiasing": 4, "background": "#1c1f24"}
     camera = {"width": 640, "height": 480, "focal": 620.0}
@@ -268,6 +269,72 @@ def simulation_scenes():
               stone([0, -100, 150], [0, 10, 30], 60), stone([0, -60, -150], [0, -20, -40], 70),
               stone([100, 0, 0], [15, 0, 80], 50), stone([-100, 20, 50], [0, 30, 0], 60)]},
           {"photos": photo}, root=SIMULATION_ROOT, camera=camera)
+
+    hard_scenes(point, photo, camera)
+
+
+def hard_scenes(point, photo, camera):
+    """The scenes that hold the estimator to objects it was not tuned on
+    (scripts/hard_round_trips.py fits each on five seeds): a stele-like slab in sine and in
+    marble, a turbulent drum whose veins wind 400 degrees between neighbours, and the
+    Nefertiti scan with points whose rotations differ by tens of degrees."""
+    # A stele: 1.2 wide, 0.3 deep, 2 tall. Vein normals oblique to every face, scales
+    # 2x apart, distinct palettes. Six photographs around it, slightly from above.
+    stele = box((-0.6, -0.15, 0), (0.6, 0.15, 2.0))
+    views = []
+    for i in range(6):
+        a = 2 * math.pi * (i + 0.15) / 6
+        views.append((f"stele_{i:02d}.png", (3.6 * math.cos(a), 3.6 * math.sin(a), 1.6), (0, 0, 1.0)))
+    sine = lambda p, rot, s, c1, c2: point(p, "sine", rot, s, c1, c2)
+    scene("slab-sine", stele, views,
+          {"order": 2, "radius": 0.6, "control_points": [
+              sine([-0.3, -0.15, 0.45], [0, 35, 25], 0.25, "#f1ede6", "#3b4658"),
+              sine([0.3, 0.15, 1.0], [0, -20, 60], 0.25, "#e9e4d8", "#5a3c32"),
+              sine([0.0, -0.15, 1.6], [10, 45, -30], 0.5, "#f4f1ea", "#2f4a3a")]},
+          {"photos": {"antialiasing": 4, "background": "#1c1f24"}, "annotations": {"jitter_px": 0.3}},
+          root=SIMULATION_ROOT, camera=camera)
+    marble = lambda p, rot, s, c1, c2: point(p, "marble", rot, s, c1, c2, 0.15)
+    scene("slab-marble", stele, views,
+          {"order": 2, "radius": 0.6, "control_points": [
+              marble([-0.3, -0.15, 0.45], [0, 35, 25], 0.25, "#f1ede6", "#3b4658"),
+              marble([0.3, 0.15, 1.0], [0, -20, 60], 0.25, "#e9e4d8", "#5a3c32"),
+              marble([0.0, -0.15, 1.6], [10, 45, -30], 0.5, "#f4f1ea", "#2f4a3a")]},
+          {"photos": photo, "annotations": {"jitter_px": 0.5}},
+          root=SIMULATION_ROOT, camera=camera)
+
+    # The drum in marble at turbulence 0.3, its veins winding 400 degrees about the
+    # normal between the first two points, 10 % wrong strokes.
+    def drum_side(u, v):
+        a = 2 * math.pi * u
+        return [math.cos(a), math.sin(a), 1.2 * v]
+    n = 72
+    verts, faces = grid(n, 12, drum_side, closed_u=True)
+    top, bottom = len(verts), len(verts) + 1
+    verts += [[0, 0, 1.2], [0, 0, 0]]
+    faces += [[top, 12 * n + (i + 1) % n, 12 * n + i][::-1] for i in range(n)]
+    faces += [[bottom, i, (i + 1) % n][::-1] for i in range(n)]
+    turbulent = lambda p, rot: point(p, "marble", rot, 0.4, "#eeeae2", "#595650", 0.3)
+    scene("drum-winding", (verts, faces), ring("drum", 3.0, 1.2, 6, 1.5, ".jpg"),
+          {"order": 2, "radius": 1.0, "control_points": [
+              turbulent([1, 0, 0.6], [0, 25, 15]),
+              turbulent([-0.5, 0.87, 0.6], [0, 20, 415]),
+              turbulent([-0.5, -0.87, 0.6], [10, 35, -30]),
+              turbulent([0, 0, 1.2], [0, 50, 0])]},
+          {"photos": photo, "annotations": {"jitter_px": 0.5, "outlier_fraction": 0.1, "max_strokes": 24}},
+          root=SIMULATION_ROOT, camera={**camera, "k1": -0.04})
+
+    # The Nefertiti scan (mesh units mm) in marble, five points whose rotations differ by
+    # tens of degrees, six photographs. The mesh is linked in as for nefertiti-marble.
+    stone = lambda p, rot, s: point(p, "marble", rot, s, "#efe9df", "#5d574f", 0.15)
+    bust = [(f"bust_{i:02d}.png", (800 * math.sin(a), -800 * math.cos(a), 100), (0, 0, 0))
+            for i, a in enumerate(math.radians(d) for d in (-75, -45, -15, 15, 45, 75))]
+    scene("nefertiti-hard", None, bust,
+          {"order": 2, "radius": 100.0, "control_points": [
+              stone([0, -100, 150], [0, 10, 30], 60), stone([0, -60, -150], [0, -35, -40], 70),
+              stone([100, 0, 0], [20, 0, 85], 50), stone([-100, 20, 50], [0, 40, -10], 60),
+              stone([0, -110, 0], [0, -10, 60], 55)]},
+          {"photos": photo, "annotations": {"jitter_px": 0.5}},
+          root=SIMULATION_ROOT, camera=camera)
 
 
 if __name__ == "__main__":

@@ -15,4 +15,5 @@ mod real_meshes;
 mod reference;
 mod render;
 mod simulate;
+mod verdict;
 mod verify;

@@ -11,7 +11,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::fit::lm::Termination;
-use crate::fit::{FitControl, FitOutcome, fit};
+use crate::fit::verdict::Verdict;
+use crate::fit::{FitControl, FitOutcome, FitSummary, fit};
 use crate::io::{create_dir, write_json, write_text};
 
 /// Arguments of `tcf fit`.
@@ -24,8 +25,9 @@ pub struct FitArgs {
     /// Output folder: DIR/controls.json (the fitted set) and DIR/summary.json.
     #[arg(short, long, value_name = "DIR")]
     pub output: PathBuf,
-    /// Exit with status 1 when a stage stops without converging (the result is still
-    /// written, marked so).
+    /// Exit with status 1 when a stage stops without converging or the result does not
+    /// explain its data (`summary.json` → `verdict`); the result is still written, marked
+    /// so.
     #[arg(long)]
     pub strict: bool,
     /// Print nothing but errors.
@@ -106,6 +108,7 @@ pub fn fit_and_write(
                 "NOT converged"
             }
         );
+        print_verdict(&s.verdict);
     }
     if s.termination == Some(Termination::Interrupted) {
         return Err(Error::Failed(format!(
@@ -116,15 +119,57 @@ pub fn fit_and_write(
     Ok(outcome)
 }
 
+/// Tells the terminal whether the fit explains its data, and if not, why and where.
+fn print_verdict(verdict: &Verdict) {
+    if verdict.explained {
+        eprintln!(
+            "the fit explains its data: {} of {} strokes unexplained{}",
+            verdict.unexplained_strokes,
+            verdict.strokes,
+            verdict
+                .vertex_distance_px
+                .map(|d| format!(", vertices {d:.2} px from their veins (median)"))
+                .unwrap_or_default()
+        );
+        return;
+    }
+    eprintln!("THE FIT DOES NOT EXPLAIN ITS DATA:");
+    for reason in &verdict.reasons {
+        eprintln!("  - {reason}");
+    }
+    if !verdict.photos.is_empty() {
+        eprintln!("  photographs that disagree: {}", verdict.photos.join(", "));
+    }
+    if !verdict.control_points.is_empty() {
+        let points: Vec<String> = verdict
+            .control_points
+            .iter()
+            .map(|j| j.to_string())
+            .collect();
+        eprintln!("  control points that disagree: {}", points.join(", "));
+    }
+}
+
+/// With `--strict`: the error for a fit that stopped without converging or does not
+/// explain its data (its result is written all the same).
+pub fn strict_failure(summary: &FitSummary) -> Option<Error> {
+    let mut why = Vec::new();
+    if !summary.converged {
+        why.push("stopped without converging");
+    }
+    if !summary.verdict.explained {
+        why.push("does not explain its data");
+    }
+    (!why.is_empty()).then(|| Error::Failed(format!("the fit {} (--strict)", why.join(" and "))))
+}
+
 /// Runs `tcf fit`.
 pub fn run(args: &FitArgs) -> Result<()> {
     crate::io::check_output(&args.dataset, &args.output)?;
     let dataset = Dataset::load(&args.dataset)?;
     let outcome = fit_and_write(&dataset, &args.dataset, &args.output, args.quiet)?;
-    if args.strict && !outcome.summary.converged {
-        return Err(Error::Failed(
-            "the fit stopped without converging (--strict)".into(),
-        ));
+    match strict_failure(&outcome.summary) {
+        Some(failure) if args.strict => Err(failure),
+        _ => Ok(()),
     }
-    Ok(())
 }

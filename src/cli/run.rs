@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::dataset::Dataset;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::verify::FitRecord;
 
 /// Arguments of `tcf run`.
@@ -18,8 +18,8 @@ pub struct RunArgs {
     /// Output folder: controls.json, summary.json, report.html, metrics.json, renders/.
     #[arg(short, long, value_name = "DIR")]
     pub output: PathBuf,
-    /// Exit with status 1 when the fit stops without converging (everything is still
-    /// written and verified, marked so).
+    /// Exit with status 1 when the fit stops without converging or does not explain its
+    /// data (everything is still written and verified, marked so).
     #[arg(long)]
     pub strict: bool,
     /// Print nothing but errors.
@@ -36,6 +36,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let record = FitRecord {
         converged: s.converged,
         termination: s.termination,
+        verdict: Some(s.verdict.clone()),
         stages: s.stages.clone(),
         seconds: s.seconds,
     };
@@ -47,10 +48,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         &args.output,
         args.quiet,
     )?;
-    if args.strict && !s.converged {
-        return Err(Error::Failed(
-            "the fit stopped without converging (--strict)".into(),
-        ));
+    match super::fit::strict_failure(s) {
+        Some(failure) if args.strict => Err(failure),
+        _ => Ok(()),
     }
-    Ok(())
 }

@@ -339,18 +339,23 @@ impl<'d> FitContext<'d> {
     }
 
     /// The strokes' residuals per photograph at `set`, measured on the geometry of `free`
-    /// at the finest level.
-    pub fn photo_residuals(&self, free: &[FitField], set: &ControlSet) -> Vec<PhotoResiduals> {
+    /// at the finest level, and every level sample's distance from its vein (pixels).
+    pub fn stroke_residuals(
+        &self,
+        free: &[FitField],
+        set: &ControlSet,
+    ) -> (Vec<PhotoResiduals>, Vec<Option<f64>>) {
         let solver = self.solver();
         let problem = self.problem(free, set, Some(solver.levels), self.full_octaves());
         let (directions, levels) = problem.measures(&problem.start);
-        photo_residuals(
+        let photos = photo_residuals(
             self.dataset,
             &self.observations,
             &directions,
             &levels,
             solver,
-        )
+        );
+        (photos, levels)
     }
 }
 

@@ -28,6 +28,7 @@ pub mod residuals;
 pub mod sparse;
 pub mod stages;
 pub mod summary;
+pub mod verdict;
 pub mod weights;
 
 use std::time::Instant;
@@ -42,6 +43,7 @@ use stages::{
     Colours, Crests, Directions, Observability, Periods, PixelRounds, RollsAndSigns, Stage, Start,
 };
 use summary::{AgainstTruth, NeglectedWeight};
+use verdict::Verdict;
 
 pub use context::FitContext;
 pub use placement::place_control_points;
@@ -124,11 +126,19 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         state = Observability.run(fit, state)?;
     }
     let against_truth = against_truth(fit, &state);
-    let photos = fit.photo_residuals(&state.free, &state.set);
+    let (photos, levels) = fit.stroke_residuals(&state.free, &state.set);
     if (fit.has(FitField::Colour1) || fit.has(FitField::Colour2)) && !control.interrupted() {
         state = Colours.run(fit, state)?;
     }
-    Ok(outcome(fit, state, against_truth, photos, clock))
+    let verdict = verdict::judge(
+        fit.points(),
+        &fit.observations,
+        &photos,
+        &levels,
+        state.colour_explained,
+        solver.level_scale_px,
+    );
+    Ok(outcome(fit, state, against_truth, photos, verdict, clock))
 }
 
 /// The fitted set and `summary.json` from the state the stages left; `clock` started with
@@ -138,6 +148,7 @@ fn outcome(
     mut state: FitState,
     against_truth: Option<AgainstTruth>,
     photos: Vec<PhotoResiduals>,
+    verdict: Verdict,
     clock: Instant,
 ) -> FitOutcome {
     let solver = fit.solver();
@@ -160,6 +171,7 @@ fn outcome(
         version: SUMMARY_VERSION,
         converged: state.log.converged,
         termination: state.log.termination,
+        verdict,
         stages: state.log.stages,
         observations: ObservationSummary {
             strokes: observations.strokes.len(),
@@ -187,6 +199,7 @@ fn outcome(
     };
     set.fit = Some(serde_json::json!({
         "converged": summary.converged,
+        "explained": summary.verdict.explained,
         "termination": summary.termination,
         "iterations": summary.stages.iter().map(|s| s.iterations).sum::<u64>(),
         "final_cost": summary.stages.iter().rev().find(|s| s.termination.is_some()).map(|s| s.end_cost),

@@ -10,6 +10,7 @@ use crate::tcf::ControlSet;
 
 use super::lm::Termination;
 use super::observations::Dropped;
+use super::verdict::Verdict;
 
 /// The summary.json format version.
 pub const SUMMARY_VERSION: u32 = 1;
@@ -97,6 +98,8 @@ pub struct FitSummary {
     pub converged: bool,
     /// Why the last iterative stage stopped.
     pub termination: Option<Termination>,
+    /// Whether the fitted set explains its data, and where not.
+    pub verdict: Verdict,
     /// The stages, in order.
     pub stages: Vec<StageSummary>,
     /// Observations.

@@ -23,6 +23,7 @@ use crate::colour::linear_to_srgb8;
 use crate::dataset::Dataset;
 use crate::error::Result;
 use crate::fit::lm::Termination;
+use crate::fit::verdict::Verdict;
 use crate::fit::{Spread, StageSummary, Unobservable, measure_strokes};
 use crate::io::image::{Format, encode_rgb8, write_rgb8_png};
 use crate::project::FitField;
@@ -124,6 +125,10 @@ pub struct FitRecord {
     pub converged: bool,
     /// Why the last iterative stage stopped.
     pub termination: Option<Termination>,
+    /// Whether the fitted set explains its data (`null` for a summary written before the
+    /// verdict was).
+    #[serde(default)]
+    pub verdict: Option<Verdict>,
     /// The stages, with their cost per iteration.
     pub stages: Vec<StageSummary>,
     /// Total wall time, seconds.

@@ -7,6 +7,7 @@ use std::fmt::Write;
 use base64::Engine;
 
 use crate::colour::Rgb;
+use crate::fit::verdict::Verdict;
 use crate::project::FitField;
 use crate::tcf::ControlPoint;
 use crate::tcf::control_set::Uncertainty;
@@ -22,6 +23,7 @@ h1 { font-size: 1.5em; margin-bottom: 0.2em; } h2 { margin-top: 1.8em; border-bo
 .card { border: 1px solid #ddd; border-radius: 6px; padding: 0.5em 0.9em; min-width: 10em; }
 .card b { display: block; font-size: 1.35em; } .card span { color: #666; font-size: 0.9em; }
 .bad { color: #b00020; } .good { color: #1b7a3a; }
+.verdict { border: 2px solid currentColor; border-radius: 6px; padding: 0.5em 0.9em; }
 table { border-collapse: collapse; margin: 0.6em 0; font-variant-numeric: tabular-nums; }
 th, td { border: 1px solid #ddd; padding: 2px 7px; text-align: right; }
 th { background: #f4f4f4; } td.l, th.l { text-align: left; }
@@ -152,7 +154,23 @@ fn extra_fields(points: &[ControlPoint]) -> Vec<FitField> {
 
 fn photo_section(s: &mut String, v: &Verification, index: usize, view: &PhotoView) {
     let m = &v.metrics.photos[index];
-    let _ = write!(s, "<h2 id=\"photo{index}\">{}</h2>", escape(&m.name));
+    let disagrees = v
+        .metrics
+        .fit
+        .as_ref()
+        .and_then(|f| f.verdict.as_ref())
+        .is_some_and(|verdict| verdict.photos.contains(&m.name));
+    let _ = write!(
+        s,
+        "<h2 id=\"photo{index}\"{}>{}{}</h2>",
+        if disagrees { r#" class="bad""# } else { "" },
+        escape(&m.name),
+        if disagrees {
+            " — its strokes disagree with the fit"
+        } else {
+            ""
+        }
+    );
     s.push_str("<table><tr><th>ΔE mean</th><th>ΔE p95</th><th>PSNR dB</th><th>SSIM</th><th>object pixels</th><th>direction median °</th><th>p95 °</th><th>level median px</th><th>strokes</th><th>unexplained</th><th>render s</th></tr>");
     let _ = write!(
         s,
@@ -255,6 +273,44 @@ fn difference_legend() -> String {
     s
 }
 
+/// Whether the fit explains its data: a green line, or in red the reasons, the photographs
+/// and the control points that disagree.
+fn verdict_block(s: &mut String, verdict: &Verdict) {
+    if verdict.explained {
+        let _ = write!(
+            s,
+            r#"<p class="verdict good">The fit explains its data: {} of {} strokes unexplained.</p>"#,
+            verdict.unexplained_strokes, verdict.strokes
+        );
+        return;
+    }
+    s.push_str(r#"<div class="verdict bad"><b>The fit does not explain its data.</b><ul>"#);
+    for reason in &verdict.reasons {
+        let _ = write!(s, "<li>{}</li>", escape(reason));
+    }
+    if !verdict.photos.is_empty() {
+        let names: Vec<String> = verdict.photos.iter().map(|n| escape(n)).collect();
+        let _ = write!(
+            s,
+            "<li>photographs that disagree: {}</li>",
+            names.join(", ")
+        );
+    }
+    if !verdict.control_points.is_empty() {
+        let points: Vec<String> = verdict
+            .control_points
+            .iter()
+            .map(|j| j.to_string())
+            .collect();
+        let _ = write!(
+            s,
+            "<li>control points that disagree: {}</li>",
+            points.join(", ")
+        );
+    }
+    s.push_str("</ul></div>");
+}
+
 /// The whole page.
 pub fn html(v: &Verification) -> String {
     let m = &v.metrics;
@@ -266,7 +322,11 @@ pub fn html(v: &Verification) -> String {
         c = escape(&m.controls)
     );
 
-    s.push_str(r#"<h2 id="summary">Summary</h2><div class="cards">"#);
+    s.push_str(r#"<h2 id="summary">Summary</h2>"#);
+    if let Some(verdict) = m.fit.as_ref().and_then(|f| f.verdict.as_ref()) {
+        verdict_block(&mut s, verdict);
+    }
+    s.push_str(r#"<div class="cards">"#);
     let o = &m.overall;
     card(
         &mut s,

@@ -11,12 +11,17 @@ use std::time::Instant;
 use crate::colour::rgb_linear_to_srgb;
 use crate::error::Result;
 use crate::project::FitField;
-use crate::tcf::Tcf;
+use rayon::prelude::*;
+
+use crate::tcf::{Scratch, Tcf};
 
 use super::{FitState, Stage};
-use crate::fit::colours::{colour_samples, linear_palette, solve_colours, srgb_sigma};
+use crate::fit::colours::{
+    ColourSample, colour_samples, linear_palette, solve_colours, srgb_sigma,
+};
 use crate::fit::context::FitContext;
 use crate::fit::summary::{StageSummary, Unobservable};
+use crate::fit::verdict::ColourExplained;
 
 /// The palette's closed-form fit.
 pub struct Colours;
@@ -84,6 +89,10 @@ impl Stage for Colours {
                 }
             }
         }
+        state.colour_explained = Some(colour_explained(
+            &Tcf::new(set, fit.project().pattern),
+            &samples,
+        ));
         state.colour_rms = Some(solved.rms);
         state.colour_samples = solved.samples;
         state.log.push(StageSummary {
@@ -98,5 +107,43 @@ impl Stage for Colours {
             seconds: clock.elapsed().as_secs_f64(),
         });
         Ok(state)
+    }
+}
+
+/// The pixels `samples` against the fitted set `tcf`: the residuals `observed − f ·
+/// colour(P)` (f the sample's shading) and the share of the observed colours' variance
+/// they leave, every channel about its own mean. With no variance to explain (one flat
+/// colour, or no pixels) the texture explains all of it.
+fn colour_explained(tcf: &Tcf, samples: &[ColourSample]) -> ColourExplained {
+    // Per pixel in parallel, summed in order: the same bits on any number of threads.
+    let per_pixel: Vec<f64> = samples
+        .par_iter()
+        .map_init(Scratch::default, |scratch, s| {
+            let model = tcf.evaluate(s.position, scratch).colour;
+            (0..3)
+                .map(|c| (s.observed[c] - s.shading * model[c]).powi(2))
+                .sum::<f64>()
+        })
+        .collect();
+    let residual_squares: f64 = per_pixel.iter().sum();
+    let n = samples.len().max(1) as f64;
+    let mean: [f64; 3] =
+        std::array::from_fn(|c| samples.iter().map(|s| s.observed[c]).sum::<f64>() / n);
+    let total_squares: f64 = samples
+        .iter()
+        .map(|s| {
+            (0..3)
+                .map(|c| (s.observed[c] - mean[c]).powi(2))
+                .sum::<f64>()
+        })
+        .sum();
+    ColourExplained {
+        rms: (residual_squares / (3.0 * n)).sqrt(),
+        variance_explained: if total_squares > 0.0 {
+            1.0 - residual_squares / total_squares
+        } else {
+            1.0
+        },
+        pixels: samples.len(),
     }
 }

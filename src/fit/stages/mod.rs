@@ -35,6 +35,7 @@ use crate::tcf::control_set::Uncertainty;
 
 use super::context::FitContext;
 use super::summary::{StageLog, Unobservable};
+use super::verdict::ColourExplained;
 
 pub use colours::Colours;
 pub use crests::Crests;
@@ -70,6 +71,8 @@ pub struct FitState {
     pub uncertainty: Uncertainties,
     /// RMS of the colour residuals, linear units, once the colour stage ran.
     pub colour_rms: Option<f64>,
+    /// The photographs' pixels against the fitted texture, once the colour stage ran.
+    pub colour_explained: Option<ColourExplained>,
     /// Colour samples used by the colours' fit, or by the pixel stage when the colours
     /// are not fitted (0: neither ran).
     pub colour_samples: usize,
@@ -93,6 +96,7 @@ impl FitState {
                 method: "covariance",
             },
             colour_rms: None,
+            colour_explained: None,
             colour_samples: 0,
             log: StageLog::default(),
         }

@@ -1,0 +1,209 @@
+//! Whether a fitted set explains its data (`summary.json` → `verdict`, SPEC §6): the
+//! solver's convergence says only that a stage stopped where its steps no longer lowered
+//! its cost, which it does in a wrong minimum as readily as in the right one. The verdict
+//! asks of the result what a correct fit of the same data would leave:
+//!
+//! - **strokes**: a correct fit leaves unexplained only the strokes drawn wrong (across
+//!   two veins, along a crack), a few in a hundred; more than
+//!   [`MAX_UNEXPLAINED_SHARE`] of them is a wrong geometry;
+//! - **vertices**: a correct fit leaves the vertices about as far from their vein as the
+//!   person placed them, the annotation noise `solver.level_scale_px`; a median beyond
+//!   [`VERTEX_LIMIT_SCALES`] of it is a wrong spacing or placement;
+//! - **colours**: a correct fit's texture accounts for most of the photographs' colour
+//!   variation on the object (the noise and what the model lacks stay); one whose veins do
+//!   not lie on the photographs' leaves the palette at the pixels' mean, explaining little
+//!   of it: below [`MIN_COLOUR_VARIANCE_EXPLAINED`] the palette does not follow them.
+//!
+//! It names the photographs and control points whose strokes disagree, so a user knows
+//! where to look (a wrong pose, a wrong `NAME`, strokes on another stone).
+
+use serde::{Deserialize, Serialize};
+
+use super::observations::Observations;
+use super::summary::{PhotoResiduals, Spread};
+
+/// Share of the strokes a fit may leave unexplained and still explain its data.
+pub const MAX_UNEXPLAINED_SHARE: f64 = 0.25;
+
+/// The vertices' median distance from their vein a fit may leave, in units of the
+/// annotation noise `solver.level_scale_px`.
+pub const VERTEX_LIMIT_SCALES: f64 = 2.0;
+
+/// Share of the colour variance on the object the fitted texture must explain.
+pub const MIN_COLOUR_VARIANCE_EXPLAINED: f64 = 0.25;
+
+/// Share of a photograph's or a control point's strokes unexplained above which it is
+/// named as disagreeing.
+const NAMED_UNEXPLAINED_SHARE: f64 = 0.5;
+
+/// Strokes a control point needs (strokes it weighs on most) to be named.
+const NAMED_MIN_STROKES: usize = 2;
+
+/// How well the fitted palette and texture reproduce the photographs' pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ColourExplained {
+    /// RMS of the colour residuals `observed − f · colour(P)`, linear units, over the
+    /// pixels and channels compared.
+    pub rms: f64,
+    /// Share of the observed colours' variance (about their mean, per channel) the
+    /// fitted texture explains: `1 − Σ r² / Σ (o − ō)²`; 1 is perfect, 0 no better than
+    /// one grey.
+    pub variance_explained: f64,
+    /// Pixels compared.
+    pub pixels: usize,
+}
+
+/// `summary.json` → `verdict`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    /// Whether the fitted set explains the strokes and the photographs.
+    pub explained: bool,
+    /// One sentence per test that failed.
+    pub reasons: Vec<String>,
+    /// Strokes with samples on the object.
+    pub strokes: usize,
+    /// Of them, those the set does not explain.
+    pub unexplained_strokes: usize,
+    /// The limit on their share ([`MAX_UNEXPLAINED_SHARE`]).
+    pub max_unexplained_share: f64,
+    /// Median distance of every stroke vertex from its vein, pixels (`null`: none).
+    pub vertex_distance_px: Option<f64>,
+    /// The limit on it, pixels: [`VERTEX_LIMIT_SCALES`] × `solver.level_scale_px`.
+    pub vertex_limit_px: f64,
+    /// The photographs' colours against the fitted texture (`null`: colours not fitted).
+    pub colour: Option<ColourExplained>,
+    /// The limit on the colour variance explained ([`MIN_COLOUR_VARIANCE_EXPLAINED`]).
+    pub min_colour_variance_explained: f64,
+    /// Photographs whose strokes disagree with the set: more than half unexplained, or
+    /// their vertices' median distance beyond the limit.
+    pub photos: Vec<String>,
+    /// Control points most of whose strokes (those it weighs on most) are unexplained.
+    pub control_points: Vec<usize>,
+}
+
+/// The verdict on a set of `points` control points from its residuals: `photos` per
+/// photograph, `levels` every level sample's distance from its vein (pixels), `colour` the
+/// pixels' fit where the colours were fitted, and the annotation noise `level_scale_px`.
+pub fn judge(
+    points: usize,
+    observations: &Observations,
+    photos: &[PhotoResiduals],
+    levels: &[Option<f64>],
+    colour: Option<ColourExplained>,
+    level_scale_px: f64,
+) -> Verdict {
+    let unexplained_in = |photo: usize, index: usize| {
+        photos
+            .get(photo)
+            .is_some_and(|p| p.unexplained_strokes.contains(&index))
+    };
+    let strokes = observations.strokes.len();
+    let unexplained = observations
+        .strokes
+        .iter()
+        .filter(|s| unexplained_in(s.photo, s.index))
+        .count();
+    let vertex_limit_px = VERTEX_LIMIT_SCALES * level_scale_px;
+    let distances: Vec<f64> = levels.iter().flatten().copied().collect();
+    let vertex_distance_px = Spread::of(&distances).median;
+    let mut reasons = Vec::new();
+    if strokes == 0 {
+        reasons.push(
+            "no vein stroke lies on the object: nothing determines the veins' geometry".into(),
+        );
+    }
+    let share = unexplained as f64 / strokes.max(1) as f64;
+    if share > MAX_UNEXPLAINED_SHARE {
+        reasons.push(format!(
+            "{unexplained} of {strokes} strokes ({:.0} %) are not explained by the fitted \
+             veins (a correct fit leaves only wrongly drawn strokes, at most {:.0} %)",
+            100.0 * share,
+            100.0 * MAX_UNEXPLAINED_SHARE
+        ));
+    }
+    if let Some(d) = vertex_distance_px
+        && d > vertex_limit_px
+    {
+        reasons.push(format!(
+            "the stroke vertices lie {d:.2} px from their vein (median), beyond {vertex_limit_px:.2} px, \
+             {VERTEX_LIMIT_SCALES} times the annotation noise solver.level_scale_px"
+        ));
+    }
+    if let Some(c) = colour
+        && (c.variance_explained.is_nan() || c.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED)
+    {
+        reasons.push(format!(
+            "the fitted texture explains {:.0} % of the photographs' colour variance on the \
+             object (at least {:.0} % expected): its veins do not lie on the photographs' veins",
+            100.0 * c.variance_explained,
+            100.0 * MIN_COLOUR_VARIANCE_EXPLAINED
+        ));
+    }
+    let named_photos = photos
+        .iter()
+        .filter(|p| {
+            let drawn = observations
+                .strokes
+                .iter()
+                .filter(|s| photos.get(s.photo).is_some_and(|q| q.name == p.name))
+                .count();
+            let mostly_unexplained = drawn > 0
+                && p.unexplained_strokes.len() as f64 > NAMED_UNEXPLAINED_SHARE * drawn as f64;
+            mostly_unexplained || p.level_px.median.is_some_and(|m| m > vertex_limit_px)
+        })
+        .map(|p| p.name.clone())
+        .collect();
+    Verdict {
+        explained: reasons.is_empty(),
+        reasons,
+        strokes,
+        unexplained_strokes: unexplained,
+        max_unexplained_share: MAX_UNEXPLAINED_SHARE,
+        vertex_distance_px,
+        vertex_limit_px,
+        colour,
+        min_colour_variance_explained: MIN_COLOUR_VARIANCE_EXPLAINED,
+        photos: named_photos,
+        control_points: disagreeing_points(points, observations, &unexplained_in),
+    }
+}
+
+/// The control points most of whose strokes are unexplained: each stroke counts for the
+/// point with the largest summed weight over its samples.
+fn disagreeing_points(
+    points: usize,
+    observations: &Observations,
+    unexplained_in: &dyn Fn(usize, usize) -> bool,
+) -> Vec<usize> {
+    let mut drawn = vec![0usize; points];
+    let mut unexplained = vec![0usize; points];
+    for s in &observations.strokes {
+        let mut weight = vec![0.0; points];
+        for i in s.directions.clone() {
+            let (js, w, _) = observations.direction_weights.row(i);
+            for (&j, w) in js.iter().zip(w) {
+                if let Some(sum) = weight.get_mut(j as usize) {
+                    *sum += w;
+                }
+            }
+        }
+        let Some((dominant, _)) = weight
+            .iter()
+            .enumerate()
+            .filter(|(_, w)| **w > 0.0)
+            .max_by(|a, b| a.1.total_cmp(b.1))
+        else {
+            continue;
+        };
+        drawn[dominant] += 1;
+        if unexplained_in(s.photo, s.index) {
+            unexplained[dominant] += 1;
+        }
+    }
+    (0..points)
+        .filter(|&j| {
+            drawn[j] >= NAMED_MIN_STROKES
+                && unexplained[j] as f64 > NAMED_UNEXPLAINED_SHARE * drawn[j] as f64
+        })
+        .collect()
+}
