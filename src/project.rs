@@ -312,6 +312,9 @@ pub struct Solver {
     pub control_points: u32,
     /// Find a global start from the strokes (false: start from controls.json's values).
     pub global_start: bool,
+    /// Measure the photographs' own field of vein directions and spacings and fit the
+    /// whole model's phase gradient to it, as a further start (with `global_start`).
+    pub photograph_field: bool,
     /// Keep only this many nearest control points' weights at each sample (0: all of
     /// them, exactly); the weight left out is bounded and reported in the summary.
     pub nearest: u32,
@@ -338,6 +341,7 @@ impl Default for Solver {
             max_direction_samples: 50_000,
             control_points: 8,
             global_start: true,
+            photograph_field: true,
             nearest: 0,
             phase_gradient: PhaseGradient::Exact,
         }

@@ -61,7 +61,7 @@ fn a_fit_says_whether_it_explains_its_data() {
     // With ten strokes a wrong geometry can follow most of them; its texture then does not
     // lie on the photographs' veins.
     assert!(
-        verdict["colour"]["variance_explained"].as_f64().unwrap() < 0.25,
+        verdict["colour"]["variance_explained"].as_f64().unwrap() < 0.5,
         "{verdict}"
     );
     assert!(!verdict["reasons"].as_array().unwrap().is_empty());

@@ -178,6 +178,25 @@ impl<'d> FitContext<'d> {
         Ok((context, set))
     }
 
+    /// The same facts with other observations (the photographs' field in place of the
+    /// strokes, say).
+    pub fn with_observations(&self, observations: Observations) -> Self {
+        Self {
+            dataset: self.dataset,
+            control: self.control,
+            observations,
+            textures: self.textures.clone(),
+            crest: self.crest,
+            planar: self.planar,
+            leader: self.leader.clone(),
+            ties: self.ties.clone(),
+            neighbours: self.neighbours.clone(),
+            turbulence_on: self.turbulence_on,
+            schedule: self.schedule.clone(),
+            colour_stride: self.colour_stride,
+        }
+    }
+
     /// The project's settings.
     pub fn project(&self) -> &'d Project {
         &self.dataset.project

@@ -18,6 +18,7 @@
 
 pub mod colours;
 pub mod context;
+pub mod field;
 pub mod init;
 pub mod lm;
 pub mod local;
@@ -40,7 +41,8 @@ use crate::project::{FitField, Levels};
 use lm::Termination;
 use stages::observability::against_truth;
 use stages::{
-    Colours, Crests, Directions, Observability, Periods, PixelRounds, RollsAndSigns, Stage, Start,
+    Colours, Crests, Directions, Observability, Periods, PhotographField, PixelRounds,
+    RollsAndSigns, Stage, Start,
 };
 use summary::{AgainstTruth, NeglectedWeight};
 use verdict::Verdict;
@@ -82,7 +84,12 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let (fit, start) = FitContext::prepare(dataset, control)?;
     let solver = fit.solver();
     let fit = &fit;
-    let mut state = Start.run(fit, FitState::new(start))?;
+    let mut state = FitState::new(start);
+    let searched = fit.has(FitField::Rotation) && solver.global_start;
+    if searched && fit.planar && solver.photograph_field {
+        state = PhotographField.run(fit, state)?;
+    }
+    let mut state = Start.run(fit, state)?;
     for level in 0..fit.schedule.len() {
         if control.interrupted() {
             break;
@@ -98,12 +105,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         }
         // The first level with turbulence sees what the plain veins could not: the roll
         // about each vein normal and the normal's sign move the noise.
-        if octave.octaves > 0
-            && fit.schedule[0] == 0
-            && level == 1
-            && fit.has(FitField::Rotation)
-            && solver.global_start
-        {
+        if octave.octaves > 0 && fit.schedule[0] == 0 && level == 1 && searched {
             state = RollsAndSigns { octave }.run(fit, state)?;
         }
         if control.interrupted() {
@@ -136,6 +138,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         &photos,
         &levels,
         state.colour_explained,
+        state.field_start.is_some(),
         solver.level_scale_px,
     );
     Ok(outcome(fit, state, against_truth, photos, verdict, clock))
@@ -178,6 +181,7 @@ fn outcome(
             direction_samples: observations.directions.len(),
             level_samples: observations.levels.len(),
             colour_samples: state.colour_samples,
+            field_samples: state.field_samples,
             sample_spacing_px: observations.spacing_px,
             colour_stride_px: fit.colour_stride,
             dropped: observations.dropped.clone(),

@@ -195,6 +195,23 @@ fn sample_at(
     })
 }
 
+/// The sample of photograph `photo` at `pixel` with direction `tangent` in the image, if
+/// its ray meets the mesh inside the photograph's mask at a view cosine of at least
+/// `min_cosine`.
+pub fn sample_pixel(
+    dataset: &Dataset,
+    photo: usize,
+    pixel: DVec2,
+    tangent: DVec2,
+    min_cosine: f64,
+) -> Option<Sample> {
+    let camera = &dataset.photos[photo].camera;
+    match sample_at(dataset, photo, camera, pixel, tangent, min_cosine) {
+        Outcome::Kept(sample) => Some(sample),
+        _ => None,
+    }
+}
+
 /// Points every `spacing` along a polyline (at arc lengths s/2, 3s/2, … of its chords),
 /// placed on the uniform Catmull–Rom curve through its vertices, with the curve's unit
 /// tangent there. A chord's own direction is the vein's only at its midpoint; the curve's
@@ -336,6 +353,38 @@ impl Observations {
         out.direction_weights = weighting.table(&positions(&out.directions));
         out.level_weights = weighting.table(&positions(&out.levels));
         out
+    }
+
+    /// Direction samples that are not strokes (the photographs' own field of vein
+    /// directions, [`super::field`]): each its own stroke of one sample and no vertices,
+    /// with the weights of `weighting`'s control points. Samples `spacing_px` apart.
+    pub fn of_directions(samples: Vec<Sample>, weighting: &Weighting, spacing_px: f64) -> Self {
+        let strokes = samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| StrokeSamples {
+                photo: s.photo,
+                index: i,
+                levels: 0..0,
+                directions: i..i + 1,
+            })
+            .collect();
+        let directions: Vec<Sample> = samples
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| Sample { stroke: i, ..s })
+            .collect();
+        let positions: Vec<DVec3> = directions.iter().map(|s| s.position).collect();
+        Observations {
+            direction_weights: weighting.table(&positions),
+            level_weights: weighting.table(&[]),
+            directions,
+            levels: Vec::new(),
+            strokes,
+            control_points: weighting.len(),
+            dropped: Dropped::default(),
+            spacing_px,
+        }
     }
 
     /// Per control point, the strokes that weigh on it: those with a sample at which the

@@ -61,6 +61,9 @@ pub struct ObservationSummary {
     /// Colour samples used by the colours' fit, or by the pixel stage when the colours are
     /// not fitted (0: neither ran).
     pub colour_samples: usize,
+    /// Samples of the photographs' own field of vein directions and spacings (0: not
+    /// measured).
+    pub field_samples: usize,
     /// Spacing of the direction samples along the strokes, pixels
     /// (`solver.sample_spacing_px`, or wider where `solver.max_direction_samples` binds).
     pub sample_spacing_px: f64,

@@ -30,7 +30,7 @@ pub const MAX_UNEXPLAINED_SHARE: f64 = 0.25;
 pub const VERTEX_LIMIT_SCALES: f64 = 2.0;
 
 /// Share of the colour variance on the object the fitted texture must explain.
-pub const MIN_COLOUR_VARIANCE_EXPLAINED: f64 = 0.25;
+pub const MIN_COLOUR_VARIANCE_EXPLAINED: f64 = 0.5;
 
 /// Share of a photograph's or a control point's strokes unexplained above which it is
 /// named as disagreeing.
@@ -83,13 +83,15 @@ pub struct Verdict {
 
 /// The verdict on a set of `points` control points from its residuals: `photos` per
 /// photograph, `levels` every level sample's distance from its vein (pixels), `colour` the
-/// pixels' fit where the colours were fitted, and the annotation noise `level_scale_px`.
+/// pixels' fit where the colours were fitted, whether the photographs' own field fitted
+/// the geometry too (`from_photographs`), and the annotation noise `level_scale_px`.
 pub fn judge(
     points: usize,
     observations: &Observations,
     photos: &[PhotoResiduals],
     levels: &[Option<f64>],
     colour: Option<ColourExplained>,
+    from_photographs: bool,
     level_scale_px: f64,
 ) -> Verdict {
     let unexplained_in = |photo: usize, index: usize| {
@@ -107,9 +109,11 @@ pub fn judge(
     let distances: Vec<f64> = levels.iter().flatten().copied().collect();
     let vertex_distance_px = Spread::of(&distances).median;
     let mut reasons = Vec::new();
-    if strokes == 0 {
+    if strokes == 0 && !from_photographs {
         reasons.push(
-            "no vein stroke lies on the object: nothing determines the veins' geometry".into(),
+            "no vein stroke lies on the object and the photographs' field was not measured: \
+             nothing determines the veins' geometry"
+                .into(),
         );
     }
     let share = unexplained as f64 / strokes.max(1) as f64;

@@ -233,6 +233,28 @@ fn centre_rays(camera: &PosedCamera, y: usize, w: usize) -> impl Iterator<Item =
     })
 }
 
+/// Per pixel of one camera, row-major, the shading normal (facing the camera) where the
+/// ray through its centre meets the mesh, cast in packets as the renderer casts them.
+pub fn surface_normals(mesh: &Mesh, bvh: &Bvh, camera: &PosedCamera) -> Vec<Option<DVec3>> {
+    let (w, h) = (
+        camera.intrinsics.width as usize,
+        camera.intrinsics.height as usize,
+    );
+    let mut normals = vec![None; w * h];
+    normals
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each_init(RowRays::default, |row_rays, (y, row)| {
+            row_rays.cast(bvh, centre_rays(camera, y, w));
+            for (pixel, (ray, hit)) in row.iter_mut().zip(row_rays.results()) {
+                if let (Some(ray), Some(hit)) = (ray, hit) {
+                    *pixel = Some(surface_point(mesh, ray, hit).shading_normal);
+                }
+            }
+        });
+    normals
+}
+
 impl Renderer<'_> {
     /// Per pixel of one camera, row-major, whether the ray through its centre meets the
     /// mesh: the `depth.is_some()` of [`Renderer::auxiliary`] without its buffers.

@@ -24,12 +24,21 @@ impl Stage for Crests {
     fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
         let levels = fit.solver().levels;
         let fields = self.octave.usable(&fit.geometric_fields());
-        let problem = fit.problem(&fields, &state.set, Some(levels), self.octave.octaves);
         let name = match levels {
             Levels::Crest => "crests",
             Levels::Free => "levels",
         };
-        let (x, summary) = fit.solve(&format!("{name}{}", self.octave.suffix()), &problem)?;
+        let name = format!("{name}{}", self.octave.suffix());
+        // Run already, from this start on this problem, by the periods stage.
+        if let Some((set, mut summary)) = state.crests.take() {
+            summary.name = name;
+            state.set = set;
+            state.free = fields;
+            state.log.push(summary);
+            return Ok(state);
+        }
+        let problem = fit.problem(&fields, &state.set, Some(levels), self.octave.octaves);
+        let (x, summary) = fit.solve(&name, &problem)?;
         state.set = problem.set_at(&x);
         state.free = fields;
         state.log.push(summary);

@@ -3,9 +3,11 @@
 //! appended to the state's log. [`crate::fit::fit`] runs them in this order and decides
 //! between them:
 //!
+//! 0. [`field`]: rotations and scales from the photographs' own field of vein directions
+//!    and spacings, a further start;
 //! 1. [`start`]: vein normals from the strokes alone, and the half-turns between them;
-//! 2. [`directions`]: rotations (and turbulence) from the strokes' directions, from two
-//!    starts;
+//! 2. [`directions`]: rotations (and turbulence) from the strokes' directions, from up to
+//!    three starts;
 //! 3. [`periods`]: the scale along each normal from the strokes' spacing, and the
 //!    normals' common sign;
 //! 4. [`rolls`]: for turbulent sets, the roll about each normal and its sign;
@@ -22,6 +24,7 @@
 pub mod colours;
 pub mod crests;
 pub mod directions;
+pub mod field;
 pub mod observability;
 pub mod periods;
 pub mod pixels;
@@ -34,12 +37,13 @@ use crate::tcf::ControlSet;
 use crate::tcf::control_set::Uncertainty;
 
 use super::context::FitContext;
-use super::summary::{StageLog, Unobservable};
+use super::summary::{StageLog, StageSummary, Unobservable};
 use super::verdict::ColourExplained;
 
 pub use colours::Colours;
 pub use crests::Crests;
 pub use directions::Directions;
+pub use field::PhotographField;
 pub use observability::Observability;
 pub use periods::Periods;
 pub use pixels::{PixelRounds, PixelSamples};
@@ -65,6 +69,17 @@ pub struct FitState {
     pub seen: Vec<bool>,
     /// The start's second guess, until the directions stage has tried it.
     pub second_start: Option<SecondStart>,
+    /// The set fitted to the photographs' field, where it was measured: a further start.
+    pub field_start: Option<ControlSet>,
+    /// Samples of the photographs' field (0: not measured).
+    pub field_samples: usize,
+    /// Whether the photographs' field gave the scales across the veins.
+    pub field_scaled: bool,
+    /// The directions stage's ends, from every start (the kept one marked).
+    pub direction_ends: Vec<DirectionEnd>,
+    /// The crests of the first level from the kept start, where the periods stage ran
+    /// them to price the starts: the set at their end and their summary.
+    pub crests: Option<(ControlSet, StageSummary)>,
     /// The pixels the pixel stage compared, with its last palette, once it ran.
     pub pixels: Option<PixelSamples>,
     /// What the observations determine, once the observability and colour stages ran.
@@ -89,6 +104,11 @@ impl FitState {
             free: Vec::new(),
             seen: vec![true; points],
             second_start: None,
+            field_start: None,
+            field_samples: 0,
+            field_scaled: false,
+            direction_ends: Vec::new(),
+            crests: None,
             pixels: None,
             uncertainty: Uncertainties {
                 per_point: vec![Uncertainty::default(); points],
@@ -101,6 +121,19 @@ impl FitState {
             log: StageLog::default(),
         }
     }
+}
+
+/// Where the directions stage ended from one of its starts.
+#[derive(Debug, Clone)]
+pub struct DirectionEnd {
+    /// Its summary's index in the stage log.
+    pub log_index: usize,
+    /// The set at its end.
+    pub set: ControlSet,
+    /// Whether its scales are the photographs' field's.
+    pub field_scales: bool,
+    /// Whether the directions' cost kept it.
+    pub kept: bool,
 }
 
 /// The fitted parameters' standard deviations and the parameters nothing determines.

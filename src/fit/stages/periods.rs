@@ -5,16 +5,20 @@
 //!
 //! Directions and free levels cannot tell a vein normal from its opposite, but crests can
 //! (the sine turned over puts its crests half a period away): of the set and the set with
-//! every seen normal turned over, each with its periods, the one whose crest residuals
-//! cost less is kept. Fits nothing by least squares; it comes after the directions, since
+//! every seen normal turned over, each with its periods (and each as it is, where the
+//! photographs' field gave the scales), the one whose crest residuals cost least is kept. Fits nothing by least squares; it comes after the directions, since
 //! the spacing is measured along the normals they found, and before the crests, whose
 //! nearest-crest rule has a basin of a fraction of a period.
 
 use crate::error::Result;
 use crate::project::{FitField, Levels};
-use crate::tcf::ControlSet;
+use glam::DVec3;
 
-use super::{FitState, Stage};
+use crate::tcf::ControlSet;
+use crate::tcf::texture_space::rotation;
+
+use super::directions::SECOND_START_GAIN;
+use super::{DirectionEnd, FitState, Stage};
 use crate::fit::context::{FitContext, Octave};
 use crate::fit::init;
 use crate::fit::lm::NormalEquations;
@@ -28,31 +32,154 @@ pub struct Periods {
 impl Stage for Periods {
     fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
         let octaves = self.octave.octaves;
-        let flipped = flip_normals(&state.set, &state.seen);
-        let candidates: Vec<ControlSet> = [state.set.clone(), flipped]
+        let fields = self.octave.usable(&fit.geometric_fields());
+        let cost = |candidate: &ControlSet| {
+            let p = fit.problem(&fields, candidate, Some(Levels::Crest), octaves);
+            NormalEquations::cost(&p, &p.start).unwrap_or(f64::INFINITY)
+        };
+        // Every end of the directions stage (the kept one first), priced at its best sign
+        // and periods on the crests.
+        let mut ends = std::mem::take(&mut state.direction_ends);
+        ends.sort_by_key(|e| !e.kept);
+        // Starts that ended in the same place are one end (the first of them).
+        let mut distinct: Vec<DirectionEnd> = Vec::new();
+        for end in ends {
+            if !distinct.iter().any(|d| same_geometry(&d.set, &end.set)) {
+                distinct.push(end);
+            }
+        }
+        let mut ends = distinct;
+        if ends.is_empty() {
+            ends.push(DirectionEnd {
+                log_index: usize::MAX,
+                set: state.set.clone(),
+                field_scales: false,
+                kept: true,
+            });
+        }
+        // With one end there is nothing to choose; with several, each is refined by the
+        // crests at this level before they are compared, for the crests' minima are
+        // narrow: a right geometry a little off in scale costs more, unrefined, than a
+        // wrong one whose periods the strokes just gave.
+        let levels = fit.solver().levels;
+        let mut best: Option<(usize, f64, ControlSet)> = None;
+        let mut pricing = Vec::new();
+        let mut refined = Vec::new();
+        for (e, end) in ends.iter().enumerate() {
+            let (set, unrefined) = self.best_of(fit, &state, end, &cost);
+            let c = if ends.len() > 1 {
+                let problem = fit.problem(&fields, &set, Some(levels), octaves);
+                let label = state
+                    .log
+                    .stages
+                    .get(end.log_index)
+                    .map_or("directions".into(), |s| s.name.replace(NOT_KEPT, ""));
+                let (x, summary) = fit.solve(&format!("crests pricing the {label}"), &problem)?;
+                let c = summary.end_cost;
+                pricing.push(summary);
+                refined.push(problem.set_at(&x));
+                c
+            } else {
+                unrefined
+            };
+            let better = match &best {
+                None => true,
+                Some((_, best_cost, _)) => c < (1.0 - SECOND_START_GAIN) * best_cost,
+            };
+            if better {
+                best = Some((e, c, set));
+            }
+        }
+        let Some((chosen, _, set)) = best else {
+            return Ok(state);
+        };
+        state.set = set;
+        // The chosen end's crests are the crests stage's at this level, from the same start
+        // on the same problem: it takes them as they are.
+        for (e, (mut summary, end)) in pricing.into_iter().zip(refined).enumerate() {
+            if e == chosen {
+                state.crests = Some((end, summary));
+            } else {
+                summary.name.push_str(NOT_KEPT);
+                state.log.push(summary);
+            }
+        }
+        // The summaries say which start went on.
+        for (e, end) in ends.iter().enumerate() {
+            let Some(summary) = state.log.stages.get_mut(end.log_index) else {
+                continue;
+            };
+            let marked = summary.name.ends_with(NOT_KEPT);
+            if e == chosen && marked {
+                summary.name.truncate(summary.name.len() - NOT_KEPT.len());
+            } else if e != chosen && !marked {
+                summary.name.push_str(NOT_KEPT);
+            }
+        }
+        Ok(state)
+    }
+}
+
+/// Vein axes closer than this are the same, degrees.
+const SAME_AXIS_DEG: f64 = 0.5;
+
+/// Scales across the veins closer than this share are the same.
+const SAME_SCALE: f64 = 0.01;
+
+/// Whether two sets have every vein axis within [`SAME_AXIS_DEG`] and every scale across
+/// the veins within [`SAME_SCALE`] of each other's.
+fn same_geometry(a: &ControlSet, b: &ControlSet) -> bool {
+    let axis = |r: [f64; 3]| rotation(DVec3::from_array(r.map(f64::to_radians))) * DVec3::X;
+    a.control_points
+        .iter()
+        .zip(&b.control_points)
+        .all(|(p, q)| {
+            axis(p.rotation).dot(axis(q.rotation)).abs() >= SAME_AXIS_DEG.to_radians().cos()
+                && (p.scale[0] / q.scale[0]).ln().abs() <= SAME_SCALE
+        })
+}
+
+/// What the stage log appends to a run that did not go on.
+const NOT_KEPT: &str = " (not kept)";
+
+impl Periods {
+    /// Of one end of the directions stage, the set and its normals turned over, each with
+    /// the periods the strokes show (and each as it is, where its scales are the
+    /// photographs'), the one whose crests cost least, and that cost.
+    fn best_of(
+        &self,
+        fit: &FitContext<'_>,
+        state: &FitState,
+        end: &DirectionEnd,
+        cost: &dyn Fn(&ControlSet) -> f64,
+    ) -> (ControlSet, f64) {
+        let flipped = flip_normals(&end.set, &state.seen);
+        let measured: Vec<ControlSet> = if end.field_scales {
+            vec![end.set.clone(), flipped.clone()]
+        } else {
+            Vec::new()
+        };
+        let candidates: Vec<ControlSet> = [end.set.clone(), flipped]
             .into_iter()
             .map(|mut candidate| {
                 if fit.has(FitField::Scale) {
                     init::initialise_periods(
                         &mut candidate,
                         &fit.observations,
-                        fit.pattern(octaves),
+                        fit.pattern(self.octave.octaves),
                         fit.crest,
                         fit.has(FitField::Offset),
                     );
                 }
                 candidate
             })
+            .chain(measured)
             .collect();
-        let fields = self.octave.usable(&fit.geometric_fields());
-        let cost = |candidate: &ControlSet| {
-            let p = fit.problem(&fields, candidate, Some(Levels::Crest), octaves);
-            NormalEquations::cost(&p, &p.start).unwrap_or(f64::INFINITY)
-        };
         let costs: Vec<f64> = candidates.iter().map(cost).collect();
-        let best = usize::from(costs[1] < costs[0]);
-        state.set = candidates[best].clone();
-        Ok(state)
+        // The first of the lowest.
+        let best =
+            (1..costs.len()).fold(0, |best, i| if costs[i] < costs[best] { i } else { best });
+        (candidates[best].clone(), costs[best])
     }
 }
 
