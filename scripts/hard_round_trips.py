@@ -7,6 +7,7 @@ own verdict. A fit meets its scene's goal or not; its verdict is right when it s
 "explained" exactly for the fits that meet the goal.
 
     python3 scripts/hard_round_trips.py [--seeds 5] [--scenes slab-sine,drum-winding]
+        [--tcf PATH] [--solver '{"photograph_field": false}']
 
 Writes docs/study/hard_round_trips.csv (one row per fit) and prints the table the README
 quotes. The Nefertiti scene links its mesh from ../shared/data/real and is skipped where
@@ -79,8 +80,14 @@ def main():
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--scenes", default=",".join(SCENES))
     parser.add_argument("--csv", default=str(ROOT / "docs" / "study" / "hard_round_trips.csv"))
+    parser.add_argument("--tcf", help="another tcf binary to measure (default: the release build)")
+    parser.add_argument("--solver", help="JSON merged into project.json's solver before each fit")
     args = parser.parse_args()
-    subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
+    global TCF
+    if args.tcf:
+        TCF = Path(args.tcf)
+    else:
+        subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes.split(","):
@@ -97,6 +104,10 @@ def main():
                 if variant == "no strokes":
                     shutil.rmtree(data / "annotations")
                     (data / "annotations").mkdir()
+                if args.solver:
+                    project = json.loads((data / "project.json").read_text())
+                    project.setdefault("solver", {}).update(json.loads(args.solver))
+                    (data / "project.json").write_text(json.dumps(project, indent=2))
                 start = time.monotonic()
                 run(TCF, "fit", data, "-o", out, "--quiet")
                 seconds = time.monotonic() - start
@@ -106,7 +117,8 @@ def main():
                 median_axis, worst_axis, scale, delta_e = errors(truth, fitted)
                 met = (median_axis <= goal[0] and worst_axis <= goal[1] and scale <= goal[2]
                        and delta_e <= goal[3])
-                explained = summary["verdict"]["explained"]
+                # A tcf from before the verdict has none.
+                explained = summary.get("verdict", {}).get("explained")
                 rows.append({
                     "scene": name, "seed": seed, "median_axis_deg": round(median_axis, 3),
                     "worst_axis_deg": round(worst_axis, 3), "scale_error": round(scale, 4),

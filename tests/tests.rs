@@ -6,6 +6,7 @@ mod corpus;
 mod fit;
 mod hard_cases;
 mod hard_fits;
+mod hard_scenes;
 mod observe;
 mod properties;
 mod ray_casting;

@@ -1,0 +1,95 @@
+//! The hard scenes of `data/scenes/`, small: a stele-like slab whose sine veins cut every
+//! face obliquely, scales 2× apart between its points, fitted from the default start with
+//! vein angles other than the scene's own. `scripts/hard_round_trips.py` runs them whole, on
+//! five seeds.
+
+use std::path::Path;
+use std::process::Command;
+
+use crate::common::simulate;
+use tcf::tcf::ControlSet;
+
+const TCF: &str = env!("CARGO_BIN_EXE_tcf");
+
+/// The vein-normal axis `R e_x` of rotation angles in degrees.
+fn axis(rotation: [f64; 3]) -> glam::DVec3 {
+    let r = rotation.map(f64::to_radians);
+    tcf::tcf::texture_space::rotation(glam::DVec3::from_array(r)) * glam::DVec3::X
+}
+
+/// Copies the scene `data/scenes/NAME` into `dir`, its control points' rotations and scales
+/// replaced by `points` (degrees, scale across the veins), antialiasing off (faster).
+fn scene_with(dir: &Path, name: &str, points: &[([f64; 3], f64)]) {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data/scenes")
+        .join(name);
+    for file in ["mesh.obj", "cameras.txt", "images.txt"] {
+        std::fs::copy(scene.join(file), dir.join(file)).unwrap();
+    }
+    let mut controls: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scene.join("controls.json")).unwrap())
+            .unwrap();
+    for (p, (rotation, scale)) in controls["control_points"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .zip(points)
+    {
+        p["rotation"] = serde_json::json!(rotation);
+        p["scale"] = serde_json::json!([scale, scale, scale]);
+    }
+    std::fs::write(dir.join("controls.json"), controls.to_string()).unwrap();
+    let mut project: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scene.join("project.json")).unwrap())
+            .unwrap();
+    project["photos"]["antialiasing"] = serde_json::json!(1);
+    std::fs::write(dir.join("project.json"), project.to_string()).unwrap();
+}
+
+#[test]
+fn a_stele_with_oblique_veins_and_scales_apart_fits_from_the_default_start() {
+    let dir = tempfile::tempdir().unwrap();
+    // Not the scene's own angles: other tilts out of every face, scales 2× apart.
+    let points = [
+        ([0.0, -30.0, 40.0], 0.3),
+        ([5.0, 25.0, -50.0], 0.6),
+        ([0.0, 50.0, 10.0], 0.3),
+    ];
+    scene_with(dir.path(), "slab-sine", &points);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let out = dir.path().join("fit");
+    let o = Command::new(TCF)
+        .arg("fit")
+        .arg(&data)
+        .arg("-o")
+        .arg(&out)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let truth = ControlSet::read(&data.join("truth.json")).unwrap();
+    let fitted = ControlSet::read(&out.join("controls.json")).unwrap();
+    let mut axes = Vec::new();
+    for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
+        let angle = axis(t.rotation)
+            .dot(axis(f.rotation))
+            .abs()
+            .min(1.0)
+            .acos()
+            .to_degrees();
+        axes.push(angle);
+        let scale = f.scale[0] / t.scale[0] - 1.0;
+        assert!(scale.abs() <= 0.03, "scale {scale}: {summary}");
+    }
+    axes.sort_by(f64::total_cmp);
+    assert!(axes[1] <= 1.0 && axes[2] <= 3.0, "{axes:?}");
+    assert!(summary["observations"]["field_samples"].as_u64().unwrap() > 100);
+    assert_eq!(
+        summary["verdict"]["explained"], true,
+        "{}",
+        summary["verdict"]
+    );
+}
