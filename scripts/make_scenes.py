@@ -96,6 +96,29 @@ def box(lo, hi):
     return v, f
 
 
+def box_faces(lo, hi, cells=4):
+    """A box whose six faces are grids of cells x cells quads with vertices of their own: a
+    flat-faced object as a scan meshes it, whose vertex normals are the faces' own (the
+    eight shared corners of `box` smooth the normals across the edges)."""
+    vertices, faces = [], []
+    x0, y0, z0 = lo
+    x1, y1, z1 = hi
+    corners = [
+        ((x0, y0, z0), (x0, y1, z0), (x0, y0, z1)), ((x1, y0, z0), (x1, y0, z1), (x1, y1, z0)),
+        ((x0, y0, z0), (x0, y0, z1), (x1, y0, z0)), ((x0, y1, z0), (x1, y1, z0), (x0, y1, z1)),
+        ((x0, y0, z0), (x1, y0, z0), (x0, y1, z0)), ((x0, y0, z1), (x0, y1, z1), (x1, y0, z1)),
+    ]
+    for origin, u_end, v_end in corners:
+        u = [b - a for a, b in zip(origin, u_end)]
+        v = [b - a for a, b in zip(origin, v_end)]
+        point = lambda s, t: [o + s * du + t * dv for o, du, dv in zip(origin, u, v)]
+        grid_vertices, grid_faces = grid(cells, cells, point)
+        base = len(vertices)
+        vertices += grid_vertices
+        faces += [[base + i for i in f] for f in grid_faces]
+    return vertices, faces
+
+
 def scene(name, mesh, views, controls, project=None, root=ROOT, camera=None):
     folder = os.path.join(root, name)
     os.makedirs(folder, exist_ok=True)
@@ -280,7 +303,7 @@ def hard_scenes(point, photo, camera):
     Nefertiti scan with points whose rotations differ by tens of degrees."""
     # A stele: 1.2 wide, 0.3 deep, 2 tall. Vein normals oblique to every face, scales
     # 2x apart, distinct palettes. Six photographs around it, slightly from above.
-    stele = box((-0.6, -0.15, 0), (0.6, 0.15, 2.0))
+    stele = box_faces((-0.6, -0.15, 0), (0.6, 0.15, 2.0))
     views = []
     for i in range(6):
         a = 2 * math.pi * (i + 0.15) / 6
