@@ -210,6 +210,19 @@ def main():
     simulation_scenes()
 
 
+def drum(n=72):
+    """A column drum: a capped cylinder of radius 1 and height 1.2, n quads around."""
+    def side(u, v):
+        a = 2 * math.pi * u
+        return [math.cos(a), math.sin(a), 1.2 * v]
+    verts, faces = grid(n, 12, side, closed_u=True)
+    top, bottom = len(verts), len(verts) + 1
+    verts += [[0, 0, 1.2], [0, 0, 0]]
+    faces += [[top, 12 * n + (i + 1) % n, 12 * n + i][::-1] for i in range(n)]
+    faces += [[bottom, i, (i + 1) % n][::-1] for i in range(n)]
+    return verts, faces
+
+
 def ring(name, radius, height, count, elevation, suffix=".png"):
     """`count` views on a circle around the z axis, looking at (0, 0, height / 2)."""
     views = []
@@ -234,16 +247,7 @@ def simulation_scenes():
     # A column drum: a capped cylinder of radius 1 and height 1.2, marble with turbulence.
     # Veins (v = 1) are colour2, the darker one. Six photographs around it, a slight
     # barrel distortion, JPEG: the bundled example dataset is made from this scene.
-    def drum_side(u, v):
-        a = 2 * math.pi * u
-        return [math.cos(a), math.sin(a), 1.2 * v]
-    n = 72
-    verts, faces = grid(n, 12, drum_side, closed_u=True)
-    top, bottom = len(verts), len(verts) + 1
-    verts += [[0, 0, 1.2], [0, 0, 0]]
-    ring_top, ring_bottom = 12 * n, 0
-    faces += [[top, ring_top + (i + 1) % n, ring_top + i][::-1] for i in range(n)]
-    faces += [[bottom, ring_bottom + i, ring_bottom + (i + 1) % n][::-1] for i in range(n)]
+    verts, faces = drum()
     marble = lambda p, rot, c1, c2, t: point(p, "marble", rot, 0.4, c1, c2, t)
     scene("drum-marble", (verts, faces), ring("drum", 3.0, 1.2, 6, 1.5, ".jpg"),
           {"order": 2, "radius": 1.0, "control_points": [
@@ -327,15 +331,7 @@ def hard_scenes(point, photo, camera):
 
     # The drum in marble at turbulence 0.3, its veins winding 400 degrees about the
     # normal between the first two points, 10 % wrong strokes.
-    def drum_side(u, v):
-        a = 2 * math.pi * u
-        return [math.cos(a), math.sin(a), 1.2 * v]
-    n = 72
-    verts, faces = grid(n, 12, drum_side, closed_u=True)
-    top, bottom = len(verts), len(verts) + 1
-    verts += [[0, 0, 1.2], [0, 0, 0]]
-    faces += [[top, 12 * n + (i + 1) % n, 12 * n + i][::-1] for i in range(n)]
-    faces += [[bottom, i, (i + 1) % n][::-1] for i in range(n)]
+    verts, faces = drum()
     turbulent = lambda p, rot: point(p, "marble", rot, 0.4, "#eeeae2", "#595650", 0.3)
     scene("drum-winding", (verts, faces), ring("drum", 3.0, 1.2, 6, 1.5, ".jpg"),
           {"order": 2, "radius": 1.0, "control_points": [

@@ -317,20 +317,10 @@ impl<'d> FitContext<'d> {
         let start = problem.start.clone();
         let residuals = problem.residual_count(&start);
         if problem.layout.is_empty() || residuals == 0 {
-            return Ok((
-                start,
-                StageSummary {
-                    name: name.into(),
-                    parameters: problem.layout.len(),
-                    residuals,
-                    iterations: 0,
-                    start_cost: 0.0,
-                    end_cost: 0.0,
-                    termination: None,
-                    cost_history: Vec::new(),
-                    seconds: clock.elapsed().as_secs_f64(),
-                },
-            ));
+            let seconds = clock.elapsed().as_secs_f64();
+            let summary =
+                StageSummary::without_iterations(name, problem.layout.len(), residuals, seconds);
+            return Ok((start, summary));
         }
         let observer: Option<lm::IterationObserver> = self.control.observer.clone().map(|o| {
             let name = name.to_string();

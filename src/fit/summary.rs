@@ -38,6 +38,29 @@ pub struct StageSummary {
     pub seconds: f64,
 }
 
+impl StageSummary {
+    /// A stage that took no iterative steps (a search, a measurement, or a problem with
+    /// nothing to fit): its costs 0 and no termination.
+    pub fn without_iterations(
+        name: &str,
+        parameters: usize,
+        residuals: usize,
+        seconds: f64,
+    ) -> Self {
+        Self {
+            name: name.into(),
+            parameters,
+            residuals,
+            iterations: 0,
+            start_cost: 0.0,
+            end_cost: 0.0,
+            termination: None,
+            cost_history: Vec::new(),
+            seconds,
+        }
+    }
+}
+
 /// A parameter the observations do not determine.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct Unobservable {

@@ -54,17 +54,12 @@ impl Stage for PhotographField {
         let measured = field::measure(fit.dataset)?;
         let count = measured.samples.len();
         state.field_samples = count;
-        state.log.push(StageSummary {
-            name: "photographs: measured".into(),
-            parameters: 0,
-            residuals: count,
-            iterations: 0,
-            start_cost: 0.0,
-            end_cost: 0.0,
-            termination: None,
-            cost_history: Vec::new(),
-            seconds: clock.elapsed().as_secs_f64(),
-        });
+        state.log.push(StageSummary::without_iterations(
+            "photographs: measured",
+            0,
+            count,
+            clock.elapsed().as_secs_f64(),
+        ));
         if count < MIN_FIELD_SAMPLES {
             return Ok(state);
         }
@@ -89,15 +84,13 @@ impl Stage for PhotographField {
             let scales_clock = Instant::now();
             state.field_scaled = fit_scales(&on_field.observations, &frequencies, &mut set, fit);
             state.log.push(StageSummary {
-                name: "photographs: scales".into(),
-                parameters: set.control_points.len(),
-                residuals: count,
                 iterations: SCALE_PASSES as u64,
-                start_cost: 0.0,
-                end_cost: 0.0,
-                termination: None,
-                cost_history: Vec::new(),
-                seconds: scales_clock.elapsed().as_secs_f64(),
+                ..StageSummary::without_iterations(
+                    "photographs: scales",
+                    set.control_points.len(),
+                    count,
+                    scales_clock.elapsed().as_secs_f64(),
+                )
             });
         }
         state.field_start = Some(set);

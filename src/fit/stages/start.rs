@@ -113,17 +113,12 @@ impl Stage for Start {
                 ));
             }
         }
-        state.log.push(StageSummary {
-            name: "start".into(),
-            parameters: 0,
-            residuals: fit.observations.directions.len(),
-            iterations: 0,
-            start_cost: 0.0,
-            end_cost: 0.0,
-            termination: None,
-            cost_history: Vec::new(),
-            seconds: clock.elapsed().as_secs_f64(),
-        });
+        state.log.push(StageSummary::without_iterations(
+            "start",
+            0,
+            fit.observations.directions.len(),
+            clock.elapsed().as_secs_f64(),
+        ));
         Ok(state)
     }
 }
