@@ -254,6 +254,78 @@ fn the_jacobian_of_a_set_of_several_texture_ids_matches_central_differences() {
 }
 
 #[test]
+fn the_scales_along_the_veins_of_turbulent_marble_follow_the_scale_across_them() {
+    // Marble's noise is as coarse along its veins as the scales there say, so the one
+    // scale parameter of a planar texture moves all three, in the start's ratio; the
+    // Jacobian carries the noise's share of all three.
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (truth, obs) = truth_and_samples(&data);
+    let mut base = truth.clone();
+    for (j, p) in base.control_points.iter_mut().enumerate() {
+        p.texture = tcf::texture::TextureKind::Marble;
+        p.turbulence = 0.3;
+        p.rotation[2] += 5.0;
+        // Along the veins 1.5 and 0.8 times the scale across them, on the first point.
+        if j == 0 {
+            p.scale = [p.scale[0], 1.5 * p.scale[0], 0.8 * p.scale[0]];
+        }
+    }
+    let fields = [FitField::Rotation, FitField::Scale];
+    let textures = tcf::fit::problem::Textures::of_set(&base);
+    let layout = Layout::for_textures(&fields, 3, textures.ids());
+    assert_eq!(layout.per_point(), 3 + 1);
+    let start = layout.pack(&base);
+    // Written back: the scale across times 1.2 takes the others with it.
+    let mut moved = start.clone();
+    moved[3] += 1.2f64.ln();
+    let mut set = base.clone();
+    layout.unpack(&moved, &mut set);
+    let (before, after) = (base.control_points[0].scale, set.control_points[0].scale);
+    for c in 0..3 {
+        assert!(
+            (after[c] / before[c] - 1.2).abs() < 1e-12,
+            "{before:?} -> {after:?}"
+        );
+    }
+    for levels in [None, Some(Levels::Crest)] {
+        let mut problem =
+            sine_problem(&obs, layout.clone(), base.clone(), levels.is_none(), levels);
+        problem.textures = textures.clone();
+        problem.turbulence_on = true;
+        let (r, j) = problem.jacobian(&start);
+        assert!(r.iter().all(|v| v.is_finite()) && r.len() > 100);
+        let central = |k: usize, h: f64| {
+            let (mut plus, mut minus) = (start.clone(), start.clone());
+            plus[k] += h;
+            minus[k] -= h;
+            (problem.jacobian(&plus).0 - problem.jacobian(&minus).0) / (2.0 * h)
+        };
+        let mut worst: f64 = 0.0;
+        for k in 0..start.len() {
+            let fd = (central(k, 5e-7) * 4.0 - central(k, 1e-6)) / 3.0;
+            let col = j.column(k).amax().max(1e-9);
+            worst = worst.max((fd - j.column(k)).amax() / col);
+        }
+        assert!(worst < 1e-6, "{levels:?}: {worst}");
+        // Against every scale a parameter of its own: the followed column is the sum of
+        // the three, and the noise makes the along-vein two matter.
+        let own = Layout::new(&fields, 3);
+        let mut apart = sine_problem(&obs, own.clone(), base.clone(), levels.is_none(), levels);
+        apart.textures = textures.clone();
+        apart.turbulence_on = true;
+        let (_, j_apart) = apart.jacobian(&own.pack(&base));
+        let (across, along) = (j_apart.column(3), j_apart.column(4) + j_apart.column(5));
+        let summed = across + &along;
+        let size = summed.amax();
+        assert!((summed - j.column(3)).amax() < 1e-9 * size, "{levels:?}");
+        assert!(along.amax() > 1e-3 * across.amax(), "{levels:?}");
+    }
+}
+
+#[test]
 fn the_far_field_gives_the_exact_residuals_and_a_jacobian_of_the_k_nearest() {
     let dir = tempfile::tempdir().unwrap();
     sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);

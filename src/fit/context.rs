@@ -312,6 +312,17 @@ impl<'d> FitContext<'d> {
         name: &str,
         problem: &GeometricProblem,
     ) -> Result<(DVector<f64>, StageSummary)> {
+        self.solve_within(name, problem, self.solver().tolerance)
+    }
+
+    /// [`FitContext::solve`], ending where an iteration lowers the cost by less than the
+    /// share `cost_tolerance` (the solver's `tolerance` if that is larger).
+    pub fn solve_within(
+        &self,
+        name: &str,
+        problem: &GeometricProblem,
+        cost_tolerance: f64,
+    ) -> Result<(DVector<f64>, StageSummary)> {
         let clock = Instant::now();
         let settings = self.solver();
         let start = problem.start.clone();
@@ -328,7 +339,7 @@ impl<'d> FitContext<'d> {
                 as lm::IterationObserver
         });
         let mut solver = LevenbergMarquardt::controlled(self.control.interrupt.clone(), observer);
-        solver.cost_tolerance = settings.tolerance;
+        solver.cost_tolerance = cost_tolerance.max(settings.tolerance);
         solver.gradient_tolerance = settings.tolerance;
         solver.step_tolerance = settings.tolerance;
         let m = minimise(problem, start, solver, settings.max_iterations)

@@ -115,13 +115,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
             state = Crests { octave }.run(fit, state)?;
         }
     }
-    // Not for turbulent sets: there the noise the strokes cannot pin down dominates the
-    // pixels' residuals, and each iteration costs the noise's derivatives at every pixel.
-    if solver.photometric_weight > 0.0
-        && !fit.turbulence_on
-        && !state.free.is_empty()
-        && !control.interrupted()
-    {
+    if solver.photometric_weight > 0.0 && !state.free.is_empty() && !control.interrupted() {
         state = PixelRounds.run(fit, state)?;
     }
     if !state.free.is_empty() {

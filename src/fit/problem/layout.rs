@@ -82,6 +82,10 @@ pub struct Layout {
     pub points: usize,
     /// Per parameter of one point: its local attribute index.
     locals: Vec<usize>,
+    /// Whether the scales along the veins (y′ and z′, left out of `locals`) follow the
+    /// scale across them: its parameter `ln s_x` moves all three, their ratios held at
+    /// the base set's.
+    scales_follow: bool,
 }
 
 impl Layout {
@@ -107,26 +111,63 @@ impl Layout {
             fields,
             points,
             locals,
+            scales_follow: false,
         }
     }
 
     /// The layout of `fields` for the texture ids `ids`: the scales along the veins are
-    /// left out (held at their start), for the veins do not show them: y′ and z′ of the
+    /// not parameters of their own, for the veins do not show them: y′ and z′ of the
     /// planar textures (sine, marble, stripes: the phase grows along x′ alone) and y′ of
     /// wood (the axis its rings turn about); with several ids, the scales none of them
     /// shows. Turbulence sees them faintly, through the noise alone, and a scale seen that
-    /// faintly drifts without bound in a fit.
+    /// faintly drifts without bound in a fit. Where every id is planar they follow the
+    /// scale across the veins, in the ratio the start gave them (a marble's noise is as
+    /// coarse along its veins as across them, unless the start says otherwise); wood's is
+    /// held at its start.
     pub fn for_textures(fields: &[FitField], points: usize, ids: &[TextureKind]) -> Self {
         let mut layout = Self::new(fields, points);
+        let planar = |kind: &TextureKind| {
+            matches!(
+                kind,
+                TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes
+            )
+        };
         let along_veins = |kind: &TextureKind, axis: usize| match kind {
-            TextureKind::Sine | TextureKind::Marble | TextureKind::Stripes => axis != 0,
+            k if planar(k) => axis != 0,
             TextureKind::Wood => axis == 1,
-            TextureKind::Checker => false,
+            _ => false,
         };
         layout.locals.retain(|&l| {
             !(field_of(l) == FitField::Scale && ids.iter().all(|k| along_veins(k, l % 3)))
         });
+        layout.scales_follow =
+            !ids.is_empty() && ids.iter().all(planar) && layout.locals.contains(&index::SCALE);
         layout
+    }
+
+    /// The derivative of a quantity with respect to parameter `k` of a control point with
+    /// attributes `attributes`, from its derivatives `d` with respect to every local
+    /// attribute and the point's `∂A/∂θ` of that parameter, `factor`
+    /// ([`point_attributes`]). A scale the others follow moves them too: `∂s_c/∂ln s_x =
+    /// s_c` for all three.
+    pub(super) fn chain<T>(
+        &self,
+        k: usize,
+        attributes: &[f64; LOCAL],
+        factor: f64,
+        d: &[T; LOCAL],
+    ) -> T
+    where
+        T: Copy + std::ops::Mul<f64, Output = T> + std::ops::Add<Output = T>,
+    {
+        let local = self.locals[k];
+        if self.scales_follow && local == index::SCALE {
+            (1..3).fold(d[local] * factor, |sum, c| {
+                sum + d[local + c] * attributes[local + c]
+            })
+        } else {
+            d[local] * factor
+        }
     }
 
     /// Parameters per control point.
@@ -182,9 +223,21 @@ impl Layout {
             for (k, &local) in self.locals.iter().enumerate() {
                 let v = x[j * self.per_point() + k];
                 let (field, c) = field_and_component(local);
+                let within_range = |ln_scale: f64| {
+                    ln_scale
+                        .clamp(ln_radius - ln_range, ln_radius + ln_range)
+                        .exp()
+                };
                 match field {
                     FitField::Scale => {
-                        p.scale[c] = v.clamp(ln_radius - ln_range, ln_radius + ln_range).exp()
+                        let scale = within_range(v);
+                        if self.scales_follow && c == 0 {
+                            let ln_step = scale.ln() - p.scale[0].ln();
+                            for along in 1..3 {
+                                p.scale[along] = within_range(p.scale[along].ln() + ln_step);
+                            }
+                        }
+                        p.scale[c] = scale;
                     }
                     FitField::Rotation => p.rotation[c] = v.to_degrees(),
                     FitField::Offset => p.offset[c] = v,

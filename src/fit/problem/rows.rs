@@ -142,15 +142,14 @@ impl GeometricProblem<'_> {
                     )
                 } else {
                     let f = factors[j * per_point + k];
-                    let through_weights = if held {
-                        DVec3::ZERO
-                    } else {
-                        gw * l.dphase[local]
-                    };
+                    let a = &attributes[j];
+                    let phase = self.layout.chain(k, a, f, &l.dphase);
+                    let through_weights = if held { DVec3::ZERO } else { gw * phase };
                     Column {
-                        phase: w * l.dphase[local] * f,
-                        gradient: (l.dphase_gradient[local] * w + through_weights) * f,
-                        value: w * l.dvalue[local] * f,
+                        phase: w * phase,
+                        gradient: self.layout.chain(k, a, f, &l.dphase_gradient) * w
+                            + through_weights,
+                        value: w * self.layout.chain(k, a, f, &l.dvalue),
                     }
                 };
             }

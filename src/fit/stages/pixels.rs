@@ -8,12 +8,15 @@
 //!
 //! It comes after the crests, which put the geometry within the pixels' basin (a sine's
 //! pixels have minima at every whole period, and no coarse image level widens them), and
-//! before the observability, which the pixels sharpen. Turbulent sets skip it: the noise
-//! that the strokes cannot pin down dominates their pixels.
+//! before the observability, which the pixels sharpen. Turbulent sets run one round: the
+//! pixels see the noise, which the strokes barely do (the roll about each vein normal,
+//! and the scale the noise is drawn at, which the scales along the veins follow), but
+//! each iteration costs the noise's derivatives at every pixel, and a second round's
+//! palette moves the geometry little.
 
 use crate::error::Result;
 use crate::project::FitField;
-use crate::tcf::Tcf;
+use crate::tcf::{ControlSet, Tcf};
 
 use super::{FitState, Stage};
 use crate::fit::colours::{ColourSample, colour_samples, linear_palette, solve_colours};
@@ -23,6 +26,14 @@ use crate::fit::weights::WeightTable;
 
 /// Rounds of the pixel stage at most: geometry with the palette held, then the palette.
 const PIXEL_ROUNDS: usize = 3;
+
+/// Rounds of the pixel stage at most where the set is turbulent.
+const TURBULENT_PIXEL_ROUNDS: usize = 1;
+
+/// Where the set is turbulent, the pixel stage ends when an iteration lowers its cost by
+/// less than this share: each costs the noise's derivatives at every pixel, and on the
+/// round trips the iterations past it moved the axes by thousandths of a degree.
+const TURBULENT_PIXEL_COST_TOLERANCE: f64 = 1e-4;
 
 /// The pixel stage ends when a round lowers its cost by less than this share.
 const PIXEL_ROUND_TOLERANCE: f64 = 1e-3;
@@ -47,6 +58,42 @@ pub struct PixelSamples {
 }
 
 impl PixelSamples {
+    /// The photographs' pixels at the fit's colour stride, weighted by `set`'s control
+    /// points (whose positions the pixel stage does not move from these weights), and
+    /// their palette and scale for `set`'s geometry.
+    pub fn gather(fit: &FitContext<'_>, set: &ControlSet) -> Result<Self> {
+        let samples = colour_samples(fit.dataset, fit.colour_stride)?;
+        let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
+        let mut data = PixelSamples {
+            table: fit.weighting(set).table(&positions),
+            samples,
+            scale: 0.0,
+            palette: (Vec::new(), Vec::new()),
+        };
+        data.solve_palette(fit, set);
+        Ok(data)
+    }
+
+    /// The palette of `set`'s geometry in closed form, and the residuals' scale from its
+    /// fit: three times the colours' robust RMS, so that the loss bends only for pixels
+    /// the model does not explain (highlights, stains, occluders).
+    pub fn solve_palette(&mut self, fit: &FitContext<'_>, set: &ControlSet) {
+        if self.samples.is_empty() {
+            return;
+        }
+        let palette = solve_colours(
+            &Tcf::new(set, fit.project().pattern),
+            &fit.weighting(set),
+            &self.samples,
+            &linear_palette(set, 1),
+            &linear_palette(set, 2),
+            fit.has(FitField::Colour1),
+            fit.has(FitField::Colour2),
+        );
+        self.scale = (PIXEL_SCALE_RMS * palette.rms).max(1e-4);
+        self.palette = (palette.colour1, palette.colour2);
+    }
+
     /// `problem` with these pixels as residuals too, with weight `weight` against the
     /// strokes and the palette `palette` (linear) held.
     pub fn attach<'a>(
@@ -74,31 +121,19 @@ pub struct PixelRounds;
 impl Stage for PixelRounds {
     fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
         let solver = fit.solver();
-        let samples = colour_samples(fit.dataset, fit.colour_stride)?;
-        let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
-        let mut data = PixelSamples {
-            table: fit.weighting(&state.set).table(&positions),
-            samples,
-            scale: 0.0,
-            palette: (Vec::new(), Vec::new()),
+        let mut data = PixelSamples::gather(fit, &state.set)?;
+        let (rounds, cost_tolerance) = if fit.turbulence_on {
+            (TURBULENT_PIXEL_ROUNDS, TURBULENT_PIXEL_COST_TOLERANCE)
+        } else {
+            (PIXEL_ROUNDS, 0.0)
         };
-        for round in 1..=PIXEL_ROUNDS {
+        for round in 1..=rounds {
             if data.samples.is_empty() || fit.control.interrupted() {
                 break;
             }
-            let palette = solve_colours(
-                &Tcf::new(&state.set, fit.project().pattern),
-                &fit.weighting(&state.set),
-                &data.samples,
-                &linear_palette(&state.set, 1),
-                &linear_palette(&state.set, 2),
-                fit.has(FitField::Colour1),
-                fit.has(FitField::Colour2),
-            );
-            // Three times the colours' robust RMS: the loss bends only for pixels the
-            // model does not explain (highlights, stains, occluders).
-            data.scale = (PIXEL_SCALE_RMS * palette.rms).max(1e-4);
-            data.palette = (palette.colour1, palette.colour2);
+            if round > 1 {
+                data.solve_palette(fit, &state.set);
+            }
             let problem = data.attach(
                 fit.problem(
                     &state.free,
@@ -109,7 +144,8 @@ impl Stage for PixelRounds {
                 data.palette.clone(),
                 solver.photometric_weight,
             );
-            let (x, summary) = fit.solve(&format!("pixels {round}"), &problem)?;
+            let (x, summary) =
+                fit.solve_within(&format!("pixels {round}"), &problem, cost_tolerance)?;
             state.set = problem.set_at(&x);
             let settled =
                 summary.start_cost - summary.end_cost <= PIXEL_ROUND_TOLERANCE * summary.start_cost;

@@ -1,6 +1,7 @@
 //! **Rolls and signs**: for turbulent sets, at the first level of the schedule with
 //! turbulence octaves, each seen control point's roll about its vein normal and the
-//! normal's sign, searched over whole eighths of a turn on the full residuals.
+//! normal's sign, searched over whole eighths of a turn on the strokes' residuals and,
+//! where the pixels are fitted (`photometric_weight` > 0), the photographs' pixels.
 //!
 //! The plain veins (no octaves) do not see the roll about the normal nor the normal's
 //! sign, but turbulence's noise does, and its fine octaves change with the slightest turn,
@@ -13,7 +14,7 @@ use crate::error::Result;
 use crate::project::FitField;
 
 use super::start::TURN_GAIN;
-use super::{FitState, Stage};
+use super::{FitState, PixelSamples, Stage};
 use crate::fit::context::{FitContext, Octave};
 use crate::fit::lm::NormalEquations;
 use crate::fit::problem::GeometricProblem;
@@ -26,12 +27,21 @@ pub struct RollsAndSigns {
 
 impl Stage for RollsAndSigns {
     fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
+        let solver = fit.solver();
         let problem = fit.problem(
             &[FitField::Rotation],
             &state.set,
-            Some(fit.solver().levels),
+            Some(solver.levels),
             self.octave.octaves,
         );
+        if solver.photometric_weight <= 0.0 {
+            state.set = problem.set_at(&search_roll_and_sign(&problem, &state.seen));
+            return Ok(state);
+        }
+        // The pixels see the noise over the whole object, the strokes only along a few
+        // veins: both price every roll, the palette in closed form for the plain veins.
+        let pixels = PixelSamples::gather(fit, &state.set)?;
+        let problem = pixels.attach(problem, pixels.palette.clone(), solver.photometric_weight);
         state.set = problem.set_at(&search_roll_and_sign(&problem, &state.seen));
         Ok(state)
     }
