@@ -93,3 +93,74 @@ fn a_stele_with_oblique_veins_and_scales_apart_fits_from_the_default_start() {
         summary["verdict"]
     );
 }
+
+#[test]
+fn a_stele_without_a_single_stroke_fits_from_its_photographs_alone() {
+    // Other angles and scales again; every annotation removed, so the photographs' field
+    // gives the axes and spacings, and the pixels the phases and the palette.
+    let dir = tempfile::tempdir().unwrap();
+    let points = [
+        ([0.0, 40.0, -20.0], 0.4),
+        ([0.0, -25.0, 35.0], 0.2),
+        ([10.0, 30.0, 70.0], 0.4),
+    ];
+    scene_with(dir.path(), "slab-sine", &points);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let annotations = data.join("annotations");
+    std::fs::remove_dir_all(&annotations).unwrap();
+    std::fs::create_dir(&annotations).unwrap();
+    let out = dir.path().join("fit");
+    let o = Command::new(TCF)
+        .arg("fit")
+        .arg(&data)
+        .arg("-o")
+        .arg(&out)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["observations"]["strokes"], 0);
+    let stages = summary["stages"].as_array().unwrap();
+    assert!(
+        stages.iter().any(|s| s["name"]
+            .as_str()
+            .unwrap()
+            .starts_with("phases of the unseen points")),
+        "{stages:?}"
+    );
+    let truth = ControlSet::read(&data.join("truth.json")).unwrap();
+    let fitted = ControlSet::read(&out.join("controls.json")).unwrap();
+    let mut axes = Vec::new();
+    for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
+        let angle = axis(t.rotation)
+            .dot(axis(f.rotation))
+            .abs()
+            .min(1.0)
+            .acos()
+            .to_degrees();
+        axes.push(angle);
+        let scale = f.scale[0] / t.scale[0] - 1.0;
+        assert!(scale.abs() <= 0.05, "scale {scale}: {summary}");
+        // The palette in the truth's order: the veins (colour2) the darker.
+        for (fitted, true_colour) in [(f.colour1, t.colour1), (f.colour2, t.colour2)] {
+            for c in 0..3 {
+                assert!(
+                    (fitted[c] - true_colour[c]).abs() < 0.05,
+                    "{:?} against {:?}",
+                    fitted,
+                    true_colour
+                );
+            }
+        }
+    }
+    axes.sort_by(f64::total_cmp);
+    assert!(axes[1] <= 2.0 && axes[2] <= 5.0, "{axes:?}");
+    assert_eq!(
+        summary["verdict"]["explained"], true,
+        "{}",
+        summary["verdict"]
+    );
+}

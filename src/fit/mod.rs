@@ -42,7 +42,7 @@ use lm::Termination;
 use stages::observability::against_truth;
 use stages::{
     Colours, Crests, Directions, Observability, Periods, PhotographField, PixelRounds,
-    RollsAndSigns, Stage, Start,
+    RollsAndSigns, Stage, Start, UnseenPhases,
 };
 use summary::{AgainstTruth, NeglectedWeight};
 use verdict::Verdict;
@@ -116,6 +116,9 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         }
     }
     if solver.photometric_weight > 0.0 && !state.free.is_empty() && !control.interrupted() {
+        if searched && UnseenPhases::applies(fit, &state) {
+            state = UnseenPhases.run(fit, state)?;
+        }
         state = PixelRounds.run(fit, state)?;
     }
     if !state.free.is_empty() {

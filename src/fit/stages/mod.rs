@@ -13,7 +13,8 @@
 //! 4. [`rolls`]: for turbulent sets, the roll about each normal and its sign;
 //! 5. [`crests`]: every geometric field from directions and crest levels, coarse to
 //!    fine over the turbulence octaves (2–5 repeat at each level);
-//! 6. [`pixels`]: the geometry again, from the strokes and the photographs' pixels;
+//! 6. [`phases`]: where no stroke sees a point, its phase from the pixels;
+//!    [`pixels`]: the geometry again, from the strokes and the photographs' pixels;
 //! 7. [`observability`]: which parameters the observations determine, and how well;
 //! 8. [`colours`]: the palette in closed form from the photographs.
 //!
@@ -27,6 +28,7 @@ pub mod directions;
 pub mod field;
 pub mod observability;
 pub mod periods;
+pub mod phases;
 pub mod pixels;
 pub mod rolls;
 pub mod start;
@@ -46,6 +48,7 @@ pub use directions::Directions;
 pub use field::PhotographField;
 pub use observability::Observability;
 pub use periods::Periods;
+pub use phases::UnseenPhases;
 pub use pixels::{PixelRounds, PixelSamples};
 pub use rolls::RollsAndSigns;
 pub use start::{SecondStart, Start};
