@@ -154,12 +154,7 @@ impl Periods {
         cost: &dyn Fn(&ControlSet) -> f64,
     ) -> (ControlSet, f64) {
         let flipped = flip_normals(&end.set, &state.seen);
-        let measured: Vec<ControlSet> = if end.field_scales {
-            vec![end.set.clone(), flipped.clone()]
-        } else {
-            Vec::new()
-        };
-        let candidates: Vec<ControlSet> = [end.set.clone(), flipped]
+        let periodic: Vec<ControlSet> = [end.set.clone(), flipped.clone()]
             .into_iter()
             .map(|mut candidate| {
                 if fit.has(FitField::Scale) {
@@ -173,13 +168,53 @@ impl Periods {
                 }
                 candidate
             })
-            .chain(measured)
             .collect();
+        // The photographs' scales, each within a factor of the strokes' own spacing where
+        // the strokes see the point: the crests cost falls as a scale shrinks (each stroke
+        // finds a crest of its own), so a field misled by fine turbulence would win.
+        let measured: Vec<ControlSet> = if end.field_scales {
+            [end.set.clone(), flipped]
+                .into_iter()
+                .zip(&periodic)
+                .map(|(mut candidate, periods)| {
+                    within_spacing(&mut candidate, periods, &state.seen);
+                    candidate
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let candidates: Vec<ControlSet> = periodic.into_iter().chain(measured).collect();
         let costs: Vec<f64> = candidates.iter().map(cost).collect();
         // The first of the lowest.
         let best =
             (1..costs.len()).fold(0, |best, i| if costs[i] < costs[best] { i } else { best });
         (candidates[best].clone(), costs[best])
+    }
+}
+
+/// The photographs' scales may differ from the strokes' spacing by this factor at most.
+const FIELD_SPACING_FACTOR: f64 = 1.5;
+
+/// Every seen point's scales in `set` brought within [`FIELD_SPACING_FACTOR`] of its
+/// scale across the veins in `periods` (the strokes' spacing), the ratios between the
+/// three kept.
+fn within_spacing(set: &mut ControlSet, periods: &ControlSet, seen: &[bool]) {
+    for ((p, q), _) in set
+        .control_points
+        .iter_mut()
+        .zip(&periods.control_points)
+        .zip(seen)
+        .filter(|(_, seen)| **seen)
+    {
+        let (low, high) = (
+            q.scale[0] / FIELD_SPACING_FACTOR,
+            q.scale[0] * FIELD_SPACING_FACTOR,
+        );
+        if low > 0.0 && low.is_finite() && high.is_finite() {
+            let ratio = p.scale[0].clamp(low, high) / p.scale[0];
+            p.scale = p.scale.map(|s| s * ratio);
+        }
     }
 }
 
@@ -196,4 +231,35 @@ fn flip_normals(set: &ControlSet, seen: &[bool]) -> ControlSet {
         p.rotation[2] += 180.0;
     }
     flipped
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn the_photographs_scales_are_kept_within_the_strokes_spacing_of_seen_points() {
+        let json = r#"{"version": 1, "order": 2, "radius": 1.0, "control_points": [
+            {"position": [1, 0, 0], "texture": "marble", "scale": [0.04, 0.08, 0.04]},
+            {"position": [0, 1, 0], "texture": "marble", "scale": [0.3, 0.3, 0.3]},
+            {"position": [0, 0, 1], "texture": "marble", "scale": [2.0, 2.0, 2.0]},
+            {"position": [1, 1, 0], "texture": "marble", "scale": [0.01, 0.01, 0.01]}]}"#;
+        let mut field = ControlSet::from_json(json, Path::new("c.json")).unwrap();
+        let mut periods = field.clone();
+        for p in &mut periods.control_points {
+            p.scale = [0.4; 3];
+        }
+        within_spacing(&mut field, &periods, &[true, true, true, false]);
+        let scales: Vec<[f64; 3]> = field.control_points.iter().map(|p| p.scale).collect();
+        // Too fine: raised to the floor, the ratio along the veins kept.
+        let floor = 0.4 / FIELD_SPACING_FACTOR;
+        assert!((scales[0][0] - floor).abs() < 1e-12 && (scales[0][1] - 2.0 * floor).abs() < 1e-12);
+        // Within the factor: as measured.
+        assert_eq!(scales[1], [0.3; 3]);
+        // Too coarse: lowered to the ceiling.
+        assert!((scales[2][0] - 0.4 * FIELD_SPACING_FACTOR).abs() < 1e-12);
+        // Unseen: no spacing to hold it to.
+        assert_eq!(scales[3], [0.01; 3]);
+    }
 }
