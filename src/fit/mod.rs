@@ -7,7 +7,8 @@
 //! state after it: the global start of [`init`] (vein normals from the stroke tangents)
 //! for sine, marble and stripes; the directions, which do not depend on the scale along
 //! the vein normal; the periods; the crests, which see the vein spacing and placement,
-//! coarse to fine over the turbulence octaves; the pixels; the observability; and the
+//! coarse to fine over the turbulence octaves; the phases of points no stroke sees; the
+//! pixels; the observability; and the
 //! colours in closed form ([`colours`]). [`fit`] says which run and in what order.
 //!
 //! Positions stay where the user placed them unless `fit` lists `position`: then they join
