@@ -46,6 +46,25 @@ fn scene_with(dir: &Path, name: &str, points: &[([f64; 3], f64)]) {
     std::fs::write(dir.join("project.json"), project.to_string()).unwrap();
 }
 
+/// `tcf fit DATA -o OUT` from the default start, which must succeed: its summary, the
+/// dataset's truth and the fitted set.
+fn fit(data: &Path, out: &Path) -> (serde_json::Value, ControlSet, ControlSet) {
+    let o = Command::new(TCF)
+        .arg("fit")
+        .arg(data)
+        .arg("-o")
+        .arg(out)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let truth = ControlSet::read(&data.join("truth.json")).unwrap();
+    let fitted = ControlSet::read(&out.join("controls.json")).unwrap();
+    (summary, truth, fitted)
+}
+
 #[test]
 fn a_stele_with_oblique_veins_and_scales_apart_fits_from_the_default_start() {
     let dir = tempfile::tempdir().unwrap();
@@ -58,20 +77,7 @@ fn a_stele_with_oblique_veins_and_scales_apart_fits_from_the_default_start() {
     scene_with(dir.path(), "slab-sine", &points);
     let data = dir.path().join("data");
     simulate(dir.path(), &data);
-    let out = dir.path().join("fit");
-    let o = Command::new(TCF)
-        .arg("fit")
-        .arg(&data)
-        .arg("-o")
-        .arg(&out)
-        .arg("--quiet")
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    let truth = ControlSet::read(&data.join("truth.json")).unwrap();
-    let fitted = ControlSet::read(&out.join("controls.json")).unwrap();
+    let (summary, truth, fitted) = fit(&data, &dir.path().join("fit"));
     let mut axes = Vec::new();
     for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
         let angle = axis(t.rotation)
@@ -110,18 +116,7 @@ fn a_stele_without_a_single_stroke_fits_from_its_photographs_alone() {
     let annotations = data.join("annotations");
     std::fs::remove_dir_all(&annotations).unwrap();
     std::fs::create_dir(&annotations).unwrap();
-    let out = dir.path().join("fit");
-    let o = Command::new(TCF)
-        .arg("fit")
-        .arg(&data)
-        .arg("-o")
-        .arg(&out)
-        .arg("--quiet")
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let (summary, truth, fitted) = fit(&data, &dir.path().join("fit"));
     assert_eq!(summary["observations"]["strokes"], 0);
     let stages = summary["stages"].as_array().unwrap();
     assert!(
@@ -131,8 +126,6 @@ fn a_stele_without_a_single_stroke_fits_from_its_photographs_alone() {
             .starts_with("phases of the unseen points")),
         "{stages:?}"
     );
-    let truth = ControlSet::read(&data.join("truth.json")).unwrap();
-    let fitted = ControlSet::read(&out.join("controls.json")).unwrap();
     let mut axes = Vec::new();
     for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
         let angle = axis(t.rotation)
