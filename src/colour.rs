@@ -63,12 +63,18 @@ pub fn srgb8_to_linear(encoded: u8) -> f64 {
     TABLE[usize::from(encoded)]
 }
 
+/// Relative luminance Y of a linear sRGB colour (Rec. 709 primaries, D65 white: 1 for
+/// white).
+pub fn luminance(linear: Rgb) -> f64 {
+    0.2126 * linear[0] + 0.7152 * linear[1] + 0.0722 * linear[2]
+}
+
 /// CIELAB (D65 white, CIE 1976) of a linear sRGB colour: L* in [0, 100].
 pub fn linear_to_lab(linear: Rgb) -> [f64; 3] {
     let [r, g, b] = linear.map(|c| c.clamp(0.0, 1.0));
     // IEC 61966-2-1 primaries, relative to the D65 white (Xn, Yn, Zn).
     let x = (0.4124 * r + 0.3576 * g + 0.1805 * b) / 0.95047;
-    let y = 0.2126 * r + 0.7152 * g + 0.0722 * b;
+    let y = luminance([r, g, b]);
     let z = (0.0193 * r + 0.1192 * g + 0.9505 * b) / 1.08883;
     // The cube root with CIE's linear segment below (6/29)³, so dark colours stay finite
     // in slope.

@@ -109,10 +109,7 @@ pub fn measure(dataset: &Dataset) -> Result<PhotoField> {
         let image = photo.read_image()?;
         let (w, h) = (image.width as usize, image.height as usize);
         let luma: Vec<f64> = (0..w * h)
-            .map(|i| {
-                let c = image.linear((i % w) as u32, (i / w) as u32);
-                0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
-            })
+            .map(|i| crate::colour::luminance(image.linear((i % w) as u32, (i / w) as u32)))
             .collect();
         let normals = surface_normals(&dataset.mesh, &dataset.bvh, &photo.camera);
         let faces: Vec<u8> = normals

@@ -24,6 +24,7 @@ use std::time::Instant;
 
 use glam::DVec3;
 
+use crate::colour::luminance;
 use crate::error::Result;
 use crate::project::FitField;
 use crate::tcf::texture_space::rotation;
@@ -71,11 +72,6 @@ impl UnseenPhases {
                 )
             })
     }
-}
-
-/// Relative luminance of a linear RGB colour (Rec. 709 primaries, as sRGB's).
-fn luminance(rgb: [f64; 3]) -> f64 {
-    0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
 }
 
 /// The scales across the veins that move point `j`'s phase at its own position by whole
