@@ -109,14 +109,16 @@ proptest! {
             prop_assert!(phi.is_finite());
             let phase = |q: DVec3| tcf.evaluate_with_gradient(q, &mut Scratch::default()).phase.unwrap();
             let fd = central_gradient(phase, p, h);
-            // Turbulence has kinks (|noise| = 0) and wood a cone apex: check with a finer
-            // step before calling a mismatch.
+            // Near a wood ring's axis the phase bends within microns (the step's truncation
+            // error shows), turbulence has kinks (|noise| = 0) and wood a cone apex: check
+            // with a finer step, whose rounding error is ~1e-8·|φ|, before calling a mismatch.
             let err = (fd - e.phase_gradient).length();
             let scale = 1.0 + e.phase_gradient.length();
             if err > 1e-5 * scale {
                 let fine = central_gradient(phase, p, 1e-8);
+                let converges = (fine - e.phase_gradient).length() < 1e-5 * scale * (1.0 + phi.abs());
                 let kink = (fine - fd).length() > 1e-3 * scale;
-                prop_assert!(kink, "∇φ {} vs differences {fd}", e.phase_gradient);
+                prop_assert!(converges || kink, "∇φ {} vs differences {fd}, {fine}", e.phase_gradient);
             }
         }
         let textures = tcf.textures();
