@@ -86,6 +86,7 @@ fn observations(m: usize, positions: &[DVec3], radius: f64) -> Observations {
         level_weights: WeightTable::default(),
         dropped: Dropped::default(),
         spacing_px: 4.0,
+        level_stride: 1,
     }
 }
 

@@ -5,12 +5,13 @@
 use std::path::{Path, PathBuf};
 
 use glam::DVec2;
+use rayon::prelude::*;
 
 use crate::error::{InputError, Result};
 use crate::geometry::bvh::Bvh;
 use crate::geometry::camera::PosedCamera;
 use crate::geometry::mesh::Mesh;
-use crate::io::image::{Photograph, read_photograph};
+use crate::io::image::{Photograph, decode_photograph, photograph_size};
 use crate::io::{colmap, labelme, read_mesh};
 use crate::project::Project;
 use crate::render::scene::find_mesh;
@@ -34,22 +35,21 @@ pub struct Photo {
 }
 
 impl Photo {
-    /// Reads the photograph, checking its size against its camera.
+    /// Reads the photograph, checking its size against its camera (from the header, before
+    /// any pixel is decoded) and that it decodes whole.
     pub fn read_image(&self) -> Result<Photograph> {
-        let image = read_photograph(&self.image_path)?;
+        let bytes = crate::io::read_bytes(&self.image_path)?;
+        let (width, height) = photograph_size(&bytes, &self.image_path)?;
         let (w, h) = (self.camera.intrinsics.width, self.camera.intrinsics.height);
-        if (image.width, image.height) != (w, h) {
+        if (width, height) != (w, h) {
             return Err(InputError::new(
                 &self.image_path,
                 "image size",
-                format!(
-                    "expected {w} × {h} as in cameras.txt, found {} × {}",
-                    image.width, image.height
-                ),
+                format!("expected {w} × {h} as in cameras.txt, found {width} × {height}"),
             )
             .into());
         }
-        Ok(image)
+        Ok(decode_photograph(&bytes, &self.image_path)?)
     }
 
     /// Whether `pixel` lies inside the object outline (everywhere when no mask is drawn).
@@ -116,7 +116,8 @@ fn annotation_file(dir: &Path, name: &str) -> Option<PathBuf> {
 }
 
 impl Dataset {
-    /// Loads `dir`, checking every annotation file against its camera.
+    /// Loads `dir`, checking every annotation file against its camera and decoding every
+    /// photograph whole (each is read again where its pixels are needed).
     pub fn load(dir: &Path) -> Result<Self> {
         let project = Project::read_in(dir)?;
         let model_dir = colmap::find_model_dir(dir)?;
@@ -178,6 +179,14 @@ impl Dataset {
                 masks,
             });
         }
+        // Every photograph checked whole now, before any work: in order, so the first bad
+        // one is the one named.
+        photos
+            .par_iter()
+            .map(|photo| photo.read_image().map(drop))
+            .collect::<Vec<Result<()>>>()
+            .into_iter()
+            .collect::<Result<()>>()?;
         Ok(Self {
             dir: dir.to_path_buf(),
             project,

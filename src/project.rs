@@ -308,6 +308,10 @@ pub struct Solver {
     /// Most direction samples: where `sample_spacing_px` would place more than this along
     /// all strokes together, the spacing is widened for every stroke alike (0: no limit).
     pub max_direction_samples: u32,
+    /// Most level samples: where the strokes' vertices together are more than this, only
+    /// every k-th vertex of each stroke (and its last) is a level sample, k the smallest
+    /// that keeps them within it, at least two per stroke (0: every vertex).
+    pub max_level_samples: u32,
     /// Control points to place when the dataset has no controls.json.
     pub control_points: u32,
     /// Find a global start from the strokes (false: start from controls.json's values).
@@ -339,6 +343,7 @@ impl Default for Solver {
             colour_stride_px: 4,
             max_colour_samples: 500_000,
             max_direction_samples: 50_000,
+            max_level_samples: 50_000,
             control_points: 8,
             global_start: true,
             photograph_field: true,

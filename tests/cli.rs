@@ -226,3 +226,70 @@ fn eval_streams_many_blocks_in_order() {
     let last = text.lines().last().unwrap();
     assert!(last.starts_with("200.002,5,0,"), "{last}");
 }
+
+#[test]
+fn an_output_that_cannot_be_a_folder_is_refused_before_any_work() {
+    // `-o` naming a file, or a folder under a file: exit 2 at once, naming `-o`; the
+    // fit, render and verification never start, and the file is left as it was.
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "taken", "mine");
+    let dataset = examples().join("drum-marble");
+    let controls = dataset.join("controls.json");
+    let dataset = dataset.to_str().unwrap();
+    let under = file.join("out");
+    for out in [&file, &under] {
+        let out = out.to_str().unwrap();
+        for args in [
+            vec!["fit", dataset, "-o", out],
+            vec!["run", dataset, "-o", out],
+            vec![
+                "verify",
+                dataset,
+                "--controls",
+                controls.to_str().unwrap(),
+                "-o",
+                out,
+            ],
+        ] {
+            let o = run(&args, None);
+            let stderr = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+            assert!(
+                stderr.contains("-o") && stderr.contains("expected an output folder"),
+                "{args:?}: {stderr}"
+            );
+            assert!(!stderr.contains("fitting"), "{args:?}: {stderr}");
+        }
+    }
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+}
+
+#[test]
+fn a_killed_run_s_temporary_files_are_removed_by_the_next() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    let stale = write(&out, ".tcf-AbC123.partial", "half of a summ");
+    let kept = write(&out, "notes.txt", "the user's");
+    let dataset = examples().join("drum-marble");
+    let o = run(
+        &[
+            "verify",
+            dataset.to_str().unwrap(),
+            "--controls",
+            dataset.join("controls.json").to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!stale.exists());
+    assert!(kept.exists());
+    let left: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".partial"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}

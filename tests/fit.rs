@@ -25,6 +25,7 @@ fn truth_and_samples(data: &Path) -> (tcf::tcf::ControlSet, Observations) {
     let weighting = Weighting::new(&positions, truth.order, truth.radius, 0);
     let settings = SamplingSettings {
         spacing_px: 4.0,
+        level_stride: 1,
         max_view_angle_deg: 75.0,
     };
     let obs = Observations::new(&dataset, &weighting, &settings);
@@ -335,6 +336,7 @@ fn the_far_field_gives_the_exact_residuals_and_a_jacobian_of_the_k_nearest() {
     let truth = dataset.truth.clone().unwrap();
     let settings = SamplingSettings {
         spacing_px: 4.0,
+        level_stride: 1,
         max_view_angle_deg: 75.0,
     };
     let observations = |nearest: usize| {
@@ -604,7 +606,8 @@ fn directions_alone_find_the_vein_normals_from_the_default_start() {
 #[test]
 fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
     let dir = tempfile::tempdir().unwrap();
-    let project = r#"{"solver": {"max_colour_samples": 2000, "max_direction_samples": 100}}"#;
+    let project = r#"{"solver": {"max_colour_samples": 2000, "max_direction_samples": 100,
+        "max_level_samples": 60}}"#;
     sphere_scene(dir.path(), TURNED, project);
     let data = dir.path().join("data");
     simulate(dir.path(), &data);
@@ -618,14 +621,26 @@ fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
         .sum();
     // Three 320 × 240 photographs: 3 · ⌈320/s⌉ · ⌈240/s⌉ is 2 304 at s = 10, 1 980 at 11.
     assert_eq!(tcf::fit::colours::colour_stride(&dataset), 11);
+    let vertices: usize = dataset
+        .photos
+        .iter()
+        .flat_map(|p| &p.strokes)
+        .map(Vec::len)
+        .sum();
     let sampling = SamplingSettings::of_dataset(&dataset);
     assert!((sampling.spacing_px - length / 100.0).abs() < 1e-9 * length);
     assert!(sampling.spacing_px > 4.0, "{}", sampling.spacing_px);
+    // The smallest stride that keeps every k-th vertex within the level budget.
+    let level_stride = vertices.div_ceil(60);
+    assert!(level_stride > 1, "{vertices} vertices");
+    assert_eq!(sampling.level_stride, level_stride);
     // Budgets that do not bind, or none, leave the project's own spacing and stride.
     dataset.project.solver.max_colour_samples = 0;
     dataset.project.solver.max_direction_samples = 1_000_000;
+    dataset.project.solver.max_level_samples = 0;
     assert_eq!(tcf::fit::colours::colour_stride(&dataset), 4);
     assert_eq!(SamplingSettings::of_dataset(&dataset).spacing_px, 4.0);
+    assert_eq!(SamplingSettings::of_dataset(&dataset).level_stride, 1);
     dataset.project.solver.max_colour_samples = 1;
     assert_eq!(
         tcf::fit::colours::colour_stride(&dataset),
@@ -641,6 +656,13 @@ fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
     let strokes = observations["strokes"].as_u64().unwrap();
     let directions = observations["direction_samples"].as_u64().unwrap();
     assert!(directions <= 100 + strokes, "{directions} samples");
+    // Every k-th vertex and each stroke's last (level samples that miss the mesh drop).
+    assert_eq!(observations["level_stride"], level_stride);
+    let levels = observations["level_samples"].as_u64().unwrap();
+    assert!(
+        levels <= (vertices / level_stride) as u64 + 2 * strokes,
+        "{levels} samples"
+    );
     let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
     let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
     let errors = axis_errors(&truth, &fitted);

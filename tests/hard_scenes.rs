@@ -1,5 +1,6 @@
 //! The hard scenes of `data/scenes/`, small: a stele-like slab whose sine veins cut every
-//! face obliquely, scales 2× apart between its points, fitted from the default start with
+//! face obliquely, scales 2× apart between its points (with strokes and without), and a
+//! turbulent drum whose veins wind between its points, fitted from the default start with
 //! vein angles other than the scene's own. `scripts/hard_round_trips.py` runs them whole, on
 //! five seeds.
 
@@ -46,6 +47,30 @@ fn scene_with(dir: &Path, name: &str, points: &[([f64; 3], f64)]) {
     std::fs::write(dir.join("project.json"), project.to_string()).unwrap();
 }
 
+/// Per control point, the angle between the truth's vein axis and the fitted one
+/// (degrees, sorted) after asserting each scale across the veins within `scale_share` of the
+/// truth's.
+fn axis_errors(truth: &ControlSet, fitted: &ControlSet, scale_share: f64) -> Vec<f64> {
+    let mut axes = Vec::new();
+    for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
+        let angle = axis(t.rotation)
+            .dot(axis(f.rotation))
+            .abs()
+            .min(1.0)
+            .acos()
+            .to_degrees();
+        axes.push(angle);
+        let scale = f.scale[0] / t.scale[0] - 1.0;
+        assert!(
+            scale.abs() <= scale_share,
+            "point {}: scale {scale}",
+            axes.len() - 1
+        );
+    }
+    axes.sort_by(f64::total_cmp);
+    axes
+}
+
 /// `tcf fit DATA -o OUT` from the default start, which must succeed: its summary, the
 /// dataset's truth and the fitted set.
 fn fit(data: &Path, out: &Path) -> (serde_json::Value, ControlSet, ControlSet) {
@@ -78,19 +103,7 @@ fn a_stele_with_oblique_veins_and_scales_apart_fits_from_the_default_start() {
     let data = dir.path().join("data");
     simulate(dir.path(), &data);
     let (summary, truth, fitted) = fit(&data, &dir.path().join("fit"));
-    let mut axes = Vec::new();
-    for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
-        let angle = axis(t.rotation)
-            .dot(axis(f.rotation))
-            .abs()
-            .min(1.0)
-            .acos()
-            .to_degrees();
-        axes.push(angle);
-        let scale = f.scale[0] / t.scale[0] - 1.0;
-        assert!(scale.abs() <= 0.03, "scale {scale}: {summary}");
-    }
-    axes.sort_by(f64::total_cmp);
+    let axes = axis_errors(&truth, &fitted, 0.03);
     assert!(axes[1] <= 1.0 && axes[2] <= 3.0, "{axes:?}");
     assert!(summary["observations"]["field_samples"].as_u64().unwrap() > 100);
     assert_eq!(
@@ -126,17 +139,8 @@ fn a_stele_without_a_single_stroke_fits_from_its_photographs_alone() {
             .starts_with("phases of the unseen points")),
         "{stages:?}"
     );
-    let mut axes = Vec::new();
+    let axes = axis_errors(&truth, &fitted, 0.05);
     for (t, f) in truth.control_points.iter().zip(&fitted.control_points) {
-        let angle = axis(t.rotation)
-            .dot(axis(f.rotation))
-            .abs()
-            .min(1.0)
-            .acos()
-            .to_degrees();
-        axes.push(angle);
-        let scale = f.scale[0] / t.scale[0] - 1.0;
-        assert!(scale.abs() <= 0.05, "scale {scale}: {summary}");
         // The palette in the truth's order: the veins (colour2) the darker.
         for (fitted, true_colour) in [(f.colour1, t.colour1), (f.colour2, t.colour2)] {
             for c in 0..3 {
@@ -149,8 +153,37 @@ fn a_stele_without_a_single_stroke_fits_from_its_photographs_alone() {
             }
         }
     }
-    axes.sort_by(f64::total_cmp);
     assert!(axes[1] <= 2.0 && axes[2] <= 5.0, "{axes:?}");
+    assert_eq!(
+        summary["verdict"]["explained"], true,
+        "{}",
+        summary["verdict"]
+    );
+}
+
+#[test]
+fn a_turbulent_drum_whose_veins_wind_between_its_points_fits_from_the_default_start() {
+    // The winding drum (marble at τ 0.3, shading, noise, 10 % wrong strokes) photographed
+    // at half resolution, with other angles: the veins turn 400° about the axis between
+    // the first two points, and one point's scale is not the others'.
+    let dir = tempfile::tempdir().unwrap();
+    let points = [
+        ([0.0, 30.0, -10.0], 0.4),
+        ([0.0, 22.0, 390.0], 0.4),
+        ([10.0, 40.0, -45.0], 0.3),
+        ([0.0, 45.0, 20.0], 0.4),
+    ];
+    scene_with(dir.path(), "drum-winding", &points);
+    std::fs::write(
+        dir.path().join("cameras.txt"),
+        "1 SIMPLE_RADIAL 320 240 310.0 160.0 120.0 -0.04\n",
+    )
+    .unwrap();
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (summary, truth, fitted) = fit(&data, &dir.path().join("fit"));
+    let axes = axis_errors(&truth, &fitted, 0.05);
+    assert!(axes[2] <= 2.0 && axes[3] <= 5.0, "{axes:?}");
     assert_eq!(
         summary["verdict"]["explained"], true,
         "{}",

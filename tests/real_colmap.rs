@@ -92,3 +92,32 @@ fn a_real_marble_heads_cameras_parse() {
         }
     }
 }
+
+#[test]
+fn real_photographs_decode_whole_and_refuse_to_when_cut_short() {
+    // The photographs of a real COLMAP chain (baseline JPEG from a camera) and the
+    // progressive JPEG of the Alexander texture decode in strict mode; cut in half, both
+    // are refused, naming the file, where the image crate alone returned grey pixels.
+    let Some(real) = shared_data() else {
+        eprintln!("skipped: ../shared/data/real is not present");
+        return;
+    };
+    let files = [
+        real.join("alexander_sfm/images/DSC05103.JPG"),
+        real.join("colmap_alexander_marble_head/texture/alexander.jpg"),
+    ];
+    for path in files.iter().filter(|p| p.is_file()) {
+        let bytes = std::fs::read(path).unwrap();
+        let whole = tcf::io::image::decode_photograph(&bytes, path).unwrap();
+        assert!(whole.width > 100 && whole.height > 100);
+        let e = tcf::io::image::decode_photograph(&bytes[..bytes.len() / 2], path)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        let name = path.file_name().unwrap().to_string_lossy();
+        assert!(
+            e.contains(name.as_ref()) && e.contains("decodes whole"),
+            "{e}"
+        );
+    }
+}

@@ -23,8 +23,8 @@ use rayon::prelude::*;
 
 use crate::project::Loss;
 
-use crate::tcf::ControlSet;
 use crate::tcf::texture_space::rotation;
+use crate::tcf::{ControlPoint, ControlSet};
 
 use super::observations::Observations;
 
@@ -281,14 +281,14 @@ pub fn normal_angles(normal: DVec3) -> (f64, f64) {
 /// `ψ = φ · s_x` (the distance along the local normal, whatever the scale). The period is
 /// the largest p below two thirds of the strokes' span at which they are coherent,
 /// `|Σ W e^{2πi ψ / p}|` within 90 % of the best, and its argument places the crests.
-/// Returns the period found per control point.
+/// Returns what the strokes show per control point (`None` where too few see it).
 pub fn initialise_periods(
     set: &mut ControlSet,
     observations: &Observations,
     params: crate::texture::PatternParams,
     crest: f64,
     offset_too: bool,
-) -> Vec<Option<f64>> {
+) -> Vec<Option<StrokePeriods>> {
     let tcf = crate::tcf::Tcf::new(set, params);
     let mut scratch = crate::tcf::Scratch::default();
     // ψ and the weights of every stroke (mean over its vertices).
@@ -329,28 +329,63 @@ pub fn initialise_periods(
                 .filter(|(_, w)| w[j] >= MIN_WEIGHT)
                 .map(|(psi, w)| (*psi, w[j]))
                 .collect();
-            let (p, crest_position) = period(&positions)?;
-            let point = &mut set.control_points[j];
-            // The scales along the veins, which the fit holds, keep their ratio to it: the
-            // noise of a turbulent texture keeps the shape the start gave it.
-            let ratio = p / point.scale[0];
-            point.scale = point.scale.map(|s| s * ratio);
-            if offset_too {
-                // φ = N·(P − T)/s: moving T by δ along N shifts ψ by −δ; put a crest at
-                // ψ = crest_position, i.e. ψ − δ ≡ crest · p.
-                let normal =
-                    rotation(DVec3::from_array(point.rotation.map(f64::to_radians))) * DVec3::X;
-                let delta = crest_position - crest * p;
-                let t = DVec3::from_array(point.offset) + normal * delta;
-                point.offset = t.to_array();
-            }
-            Some(p)
+            let periods = period(&positions)?;
+            periods
+                .coherent
+                .apply(&mut set.control_points[j], crest, offset_too);
+            Some(periods)
         })
         .collect()
 }
 
-/// The period of weighted positions, and the position of one crest.
-fn period(positions: &[(f64, f64)]) -> Option<(f64, f64)> {
+/// A period of the strokes along a vein normal and where it puts a crest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StrokePeriod {
+    /// The period, in the normal's length units (the scale across the veins).
+    pub period: f64,
+    /// ψ of one crest.
+    pub crest_position: f64,
+}
+
+impl StrokePeriod {
+    /// `point`'s scale across the veins set to the period, the scales along the veins in
+    /// proportion (the noise of a turbulent texture keeps the shape it had), and with
+    /// `offset_too` its offset moved along the normal to put a crest (phase `crest`) at
+    /// the crest position.
+    pub fn apply(&self, point: &mut ControlPoint, crest: f64, offset_too: bool) {
+        let ratio = self.period / point.scale[0];
+        point.scale = point.scale.map(|s| s * ratio);
+        if offset_too {
+            // φ = N·(P − T)/s: moving T by δ along N shifts ψ by −δ; put a crest at
+            // ψ = crest_position, i.e. ψ − δ ≡ crest · p.
+            let normal =
+                rotation(DVec3::from_array(point.rotation.map(f64::to_radians))) * DVec3::X;
+            let delta = self.crest_position - crest * self.period;
+            let t = DVec3::from_array(point.offset) + normal * delta;
+            point.offset = t.to_array();
+        }
+    }
+}
+
+/// What the strokes show of a control point's period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StrokePeriods {
+    /// The largest period at which they are coherent within 90 % of the best.
+    pub coherent: StrokePeriod,
+    /// Close to twice that, a period at which they are still coherent within
+    /// [`LONGER_COHERENCE`] of the best, if any: the strokes alone cannot rule it out
+    /// (every other crest of the shorter period carries one), the photographs can.
+    pub longer: Option<StrokePeriod>,
+}
+
+/// A longer period is an alternative at this share of the best coherence.
+const LONGER_COHERENCE: f64 = 0.6;
+
+/// A longer period is an alternative within this factor of twice the coherent one.
+const LONGER_RATIO: (f64, f64) = (1.7, 2.4);
+
+/// The periods of weighted positions (ψ, weight).
+fn period(positions: &[(f64, f64)]) -> Option<StrokePeriods> {
     if positions.len() < MIN_STROKES_FOR_PERIOD {
         return None;
     }
@@ -383,7 +418,66 @@ fn period(positions: &[(f64, f64)]) -> Option<(f64, f64)> {
         })
         .collect();
     let best = grid.iter().map(|g| g.1).fold(0.0, f64::max);
-    let (p, _, phase) = *grid.iter().rev().find(|g| g.1 >= 0.9 * best)?;
     // Crests at m − lo ≡ phase · p / 2π (mod p).
-    Some((p, lo + phase / std::f64::consts::TAU * p))
+    let at = |&(period, _, phase): &(f64, f64, f64)| StrokePeriod {
+        period,
+        crest_position: lo + phase / std::f64::consts::TAU * period,
+    };
+    let coherent = at(grid.iter().rev().find(|g| g.1 >= 0.9 * best)?);
+    // The most coherent local maximum near twice it.
+    let longer = grid
+        .windows(3)
+        .filter(|w| w[1].1 >= w[0].1 && w[1].1 >= w[2].1)
+        .map(|w| w[1])
+        .filter(|g| {
+            let ratio = g.0 / coherent.period;
+            (LONGER_RATIO.0..=LONGER_RATIO.1).contains(&ratio) && g.1 >= LONGER_COHERENCE * best
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|g| at(&g));
+    Some(StrokePeriods { coherent, longer })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Fixed jitter of the strokes' positions along the normal, in the normal's units.
+    const JITTER: [f64; 10] = [
+        0.02, -0.015, 0.03, -0.025, 0.01, -0.03, 0.02, 0.0, -0.01, 0.025,
+    ];
+
+    fn lattice(period: f64) -> Vec<(f64, f64)> {
+        (0..8)
+            .map(|k| (period * k as f64 + JITTER[k], 1.0))
+            .collect()
+    }
+
+    #[test]
+    fn strokes_on_every_vein_give_the_period_and_no_longer_one() {
+        let periods = period(&lattice(0.4)).unwrap();
+        assert!(
+            (periods.coherent.period / 0.4 - 1.0).abs() < 0.05,
+            "{periods:?}"
+        );
+        assert_eq!(periods.longer, None);
+    }
+
+    #[test]
+    fn strokes_between_the_veins_halve_the_period_and_leave_the_true_one_as_the_longer() {
+        // Two strokes half a period off the veins (neighbours' strokes pooled out of
+        // phase): every stroke lies on a crest of half the period.
+        let mut positions = lattice(0.4);
+        positions.extend((0..2).map(|k| (0.4 * k as f64 + 0.2 + JITTER[8 + k], 1.0)));
+        let periods = period(&positions).unwrap();
+        assert!(
+            (periods.coherent.period / 0.2 - 1.0).abs() < 0.05,
+            "{periods:?}"
+        );
+        let longer = periods.longer.expect("the true period as the longer");
+        assert!((longer.period / 0.4 - 1.0).abs() < 0.05, "{periods:?}");
+        // Its crest is one of the veins'.
+        let phase = (longer.crest_position / longer.period).rem_euclid(1.0);
+        assert!(phase.min(1.0 - phase) < 0.1, "{phase}");
+    }
 }

@@ -146,7 +146,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
 /// the fit.
 fn outcome(
     fit: &FitContext<'_>,
-    mut state: FitState,
+    state: FitState,
     against_truth: Option<AgainstTruth>,
     photos: Vec<PhotoResiduals>,
     verdict: Verdict,
@@ -163,15 +163,16 @@ fn outcome(
     {
         p.uncertainty = Some(u);
     }
-    if fit.control.interrupted() {
-        state.log.converged = false;
-        state.log.termination = Some(Termination::Interrupted);
-    }
+    let (converged, termination) = if fit.control.interrupted() {
+        (false, Some(Termination::Interrupted))
+    } else {
+        (state.log.converged(), state.log.termination())
+    };
     let (d, l) = (&observations.direction_weights, &observations.level_weights);
     let summary = FitSummary {
         version: SUMMARY_VERSION,
-        converged: state.log.converged,
-        termination: state.log.termination,
+        converged,
+        termination,
         verdict,
         stages: state.log.stages,
         observations: ObservationSummary {
@@ -181,6 +182,7 @@ fn outcome(
             colour_samples: state.colour_samples,
             field_samples: state.field_samples,
             sample_spacing_px: observations.spacing_px,
+            level_stride: observations.level_stride,
             colour_stride_px: fit.colour_stride,
             dropped: observations.dropped.clone(),
             nearest: (solver.nearest > 0 && (solver.nearest as usize) < points)

@@ -112,6 +112,8 @@ pub struct Observations {
     pub dropped: Dropped,
     /// Spacing of the direction samples along each stroke, pixels.
     pub spacing_px: f64,
+    /// Every this many of a stroke's vertices is a level sample (and its last).
+    pub level_stride: usize,
 }
 
 /// How samples are taken.
@@ -119,6 +121,8 @@ pub struct Observations {
 pub struct SamplingSettings {
     /// Spacing of direction samples along a stroke, pixels.
     pub spacing_px: f64,
+    /// Every this many vertices of a stroke is a level sample (and its last), ≥ 1.
+    pub level_stride: usize,
     /// Largest angle between view ray and normal, degrees.
     pub max_view_angle_deg: f64,
 }
@@ -126,7 +130,9 @@ pub struct SamplingSettings {
 impl SamplingSettings {
     /// The project's sampling for `dataset`: direction samples every
     /// `solver.sample_spacing_px`, widened for every stroke alike where the strokes' total
-    /// length would give more than `solver.max_direction_samples` of them.
+    /// length would give more than `solver.max_direction_samples` of them; level samples
+    /// at every vertex, or every k-th where the vertices are more than
+    /// `solver.max_level_samples`.
     pub fn of_dataset(dataset: &Dataset) -> Self {
         let solver = &dataset.project.solver;
         let length: f64 = dataset
@@ -142,11 +148,30 @@ impl SamplingSettings {
         } else {
             solver.sample_spacing_px
         };
+        let vertices: usize = dataset
+            .photos
+            .iter()
+            .flat_map(|photo| &photo.strokes)
+            .map(Vec::len)
+            .sum();
+        let level_budget = solver.max_level_samples as usize;
+        let level_stride = if level_budget > 0 {
+            vertices.div_ceil(level_budget).max(1)
+        } else {
+            1
+        };
         Self {
             spacing_px,
+            level_stride,
             max_view_angle_deg: solver.max_view_angle_deg,
         }
     }
+}
+
+/// Whether vertex `k` of a stroke of `n` is a level sample at `stride`: every stride-th
+/// from the first, and the last.
+fn is_level_vertex(k: usize, n: usize, stride: usize) -> bool {
+    k.is_multiple_of(stride) || k + 1 == n
 }
 
 enum Outcome {
@@ -283,6 +308,7 @@ impl Observations {
                 let vertices = points
                     .iter()
                     .enumerate()
+                    .filter(|(k, _)| is_level_vertex(*k, points.len(), settings.level_stride))
                     .map(|(k, &v)| {
                         let neighbour = points[if k + 1 < points.len() { k + 1 } else { k - 1 }];
                         let t = (neighbour - v).normalize_or_zero();
@@ -305,6 +331,7 @@ impl Observations {
             level_weights: WeightTable::default(),
             dropped: Dropped::default(),
             spacing_px: settings.spacing_px,
+            level_stride: settings.level_stride,
         };
         for (s, ((photo, index, _), (vertices, directions))) in
             strokes.iter().zip(per_stroke).enumerate()
@@ -384,6 +411,7 @@ impl Observations {
             control_points: weighting.len(),
             dropped: Dropped::default(),
             spacing_px,
+            level_stride: 1,
         }
     }
 
@@ -426,6 +454,7 @@ impl Observations {
             level_weights: WeightTable::default(),
             dropped: Dropped::default(),
             spacing_px: self.spacing_px,
+            level_stride: self.level_stride,
         };
         let (mut direction_rows, mut level_rows) = (Vec::new(), Vec::new());
         for stroke in strokes.iter().map(|&s| &self.strokes[s]) {
@@ -449,6 +478,19 @@ impl Observations {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn level_samples_are_every_stride_th_vertex_and_the_last() {
+        let kept = |n: usize, stride: usize| -> Vec<usize> {
+            (0..n).filter(|&k| is_level_vertex(k, n, stride)).collect()
+        };
+        assert_eq!(kept(10, 1), (0..10).collect::<Vec<_>>());
+        assert_eq!(kept(10, 4), [0, 4, 8, 9]);
+        assert_eq!(kept(9, 4), [0, 4, 8]);
+        // A stroke keeps both its ends, whatever the stride.
+        assert_eq!(kept(2, 50), [0, 1]);
+        assert_eq!(kept(3, 50), [0, 2]);
+    }
 
     #[test]
     fn samples_follow_the_curve_through_the_vertices() {

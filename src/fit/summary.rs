@@ -90,6 +90,9 @@ pub struct ObservationSummary {
     /// Spacing of the direction samples along the strokes, pixels
     /// (`solver.sample_spacing_px`, or wider where `solver.max_direction_samples` binds).
     pub sample_spacing_px: f64,
+    /// Every this many of a stroke's vertices is a level sample, and its last (1, or more
+    /// where `solver.max_level_samples` binds).
+    pub level_stride: usize,
     /// Pixel stride of the colour samples (`solver.colour_stride_px`, or wider where
     /// `solver.max_colour_samples` binds).
     pub colour_stride_px: u32,
@@ -232,34 +235,73 @@ pub struct FitOutcome {
     pub summary: FitSummary,
 }
 
-/// The stages run so far, and how the iterative ones stopped.
-#[derive(Debug, Clone)]
+/// What a stage's name ends with when its result did not go on (another start's, or the
+/// set from before it, did).
+pub const NOT_KEPT: &str = " (not kept)";
+
+/// The stages run so far.
+#[derive(Debug, Clone, Default)]
 pub struct StageLog {
     /// The stages, in order.
     pub stages: Vec<StageSummary>,
-    /// Whether every iterative stage converged.
-    pub converged: bool,
-    /// Why the last iterative stage stopped.
-    pub termination: Option<Termination>,
-}
-
-impl Default for StageLog {
-    fn default() -> Self {
-        Self {
-            stages: Vec::new(),
-            converged: true,
-            termination: None,
-        }
-    }
 }
 
 impl StageLog {
-    /// Appends a stage; an iterative one's termination joins the log's.
+    /// Appends a stage.
     pub fn push(&mut self, stage: StageSummary) {
-        if let Some(t) = stage.termination {
-            self.converged &= t.converged();
-            self.termination = Some(t);
-        }
         self.stages.push(stage);
+    }
+
+    /// The iterative stages whose results went on (not marked [`NOT_KEPT`]).
+    fn kept_terminations(&self) -> impl Iterator<Item = Termination> + '_ {
+        self.stages
+            .iter()
+            .filter(|s| !s.name.ends_with(NOT_KEPT))
+            .filter_map(|s| s.termination)
+    }
+
+    /// Whether every iterative stage whose result went on converged: a run set aside
+    /// does not make the fit unconverged, whatever stopped it.
+    pub fn converged(&self) -> bool {
+        self.kept_terminations().all(|t| t.converged())
+    }
+
+    /// Why the last iterative stage whose result went on stopped.
+    pub fn termination(&self) -> Option<Termination> {
+        self.kept_terminations().last()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stage(name: &str, termination: Option<Termination>) -> StageSummary {
+        StageSummary {
+            termination,
+            ..StageSummary::without_iterations(name, 4, 10, 0.0)
+        }
+    }
+
+    #[test]
+    fn a_run_set_aside_does_not_make_the_fit_unconverged() {
+        let mut log = StageLog::default();
+        log.push(stage(
+            &format!("directions{NOT_KEPT}"),
+            Some(Termination::IterationCap),
+        ));
+        log.push(stage(
+            "directions from the photographs",
+            Some(Termination::CostTolerance),
+        ));
+        log.push(stage("phases", None));
+        assert!(log.converged());
+        assert_eq!(log.termination(), Some(Termination::CostTolerance));
+        // A kept run that stopped at its cap does.
+        log.push(stage("crests", Some(Termination::IterationCap)));
+        assert!(!log.converged());
+        assert_eq!(log.termination(), Some(Termination::IterationCap));
+        assert!(StageLog::default().converged());
+        assert_eq!(StageLog::default().termination(), None);
     }
 }

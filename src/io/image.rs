@@ -160,8 +160,62 @@ pub fn read_photograph(path: &Path) -> Result<Photograph> {
     Ok(decode_photograph(&crate::io::read_bytes(path)?, path)?)
 }
 
-/// Decodes the bytes of a PNG or JPEG photograph read from `path` (named in errors).
+/// The width and height of a PNG or JPEG photograph from its header alone (no pixels are
+/// decoded, so a decompression bomb costs nothing here).
+pub fn photograph_size(bytes: &[u8], path: &Path) -> std::result::Result<(u32, u32), InputError> {
+    image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| InputError::new(path, "image data", e.to_string()))?
+        .into_dimensions()
+        .map_err(|e| {
+            InputError::new(
+                path,
+                "image header",
+                format!("expected a PNG or JPEG image ({e})"),
+            )
+        })
+}
+
+/// Whether JPEG `bytes` end their last scan with the end-of-image marker (`FF D9`): the
+/// entropy-coded data stuffs every `FF` byte, so neither marker occurs inside it, and an
+/// embedded thumbnail's end comes before the image's scans.
+fn jpeg_has_end(bytes: &[u8]) -> bool {
+    let last = |marker: u8| bytes.windows(2).rposition(|w| w == [0xFF, marker]);
+    matches!((last(0xDA), last(0xD9)), (Some(scan), Some(end)) if end > scan)
+}
+
+/// Decodes the bytes of a PNG or JPEG photograph read from `path` (named in errors). A
+/// photograph must decode whole: the image crate's JPEG decoder fills a stream that ends
+/// early with grey and carries on, so a JPEG must end its last scan with the end-of-image
+/// marker and decode in strict mode, where a short or corrupt entropy-coded stream is an
+/// error (PNG's decoder is strict already).
 pub fn decode_photograph(bytes: &[u8], path: &Path) -> std::result::Result<Photograph, InputError> {
+    if image::guess_format(bytes).ok() == Some(image::ImageFormat::Jpeg) {
+        if !jpeg_has_end(bytes) {
+            return Err(InputError::new(
+                path,
+                "image data",
+                "expected a JPEG image that decodes whole, found no end-of-image marker after \
+                 its last scan (the file is cut short)",
+            ));
+        }
+        let options = zune_core::options::DecoderOptions::default()
+            .set_strict_mode(true)
+            .set_max_width(usize::MAX)
+            .set_max_height(usize::MAX);
+        zune_jpeg::JpegDecoder::new_with_options(
+            zune_core::bytestream::ZCursor::new(bytes),
+            options,
+        )
+        .decode()
+        .map_err(|e| {
+            InputError::new(
+                path,
+                "image data",
+                format!("expected a JPEG image that decodes whole ({e})"),
+            )
+        })?;
+    }
     let decoded = image::load_from_memory(bytes).map_err(|e| {
         InputError::new(
             path,
@@ -209,6 +263,33 @@ mod tests {
         let back = read_photograph(&jpeg).unwrap();
         assert_eq!((back.width, back.height), (w, h));
         assert!(write_srgb8(&dir.path().join("d.tif"), w, h, &linear).is_err());
+    }
+
+    #[test]
+    fn a_photograph_cut_short_is_refused_in_both_formats() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (64u32, 48u32);
+        let linear: Vec<Rgb> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (f64::from(i % w), f64::from(i / w));
+                [(0.3 * x).sin().abs(), (0.2 * y).cos().abs(), 0.5]
+            })
+            .collect();
+        for name in ["whole.png", "whole.jpg"] {
+            let path = dir.path().join(name);
+            write_srgb8(&path, w, h, &linear).unwrap();
+            let bytes = std::fs::read(&path).unwrap();
+            assert!(decode_photograph(&bytes, &path).is_ok(), "{name}");
+            assert_eq!(photograph_size(&bytes, &path).unwrap(), (w, h));
+            // The header survives each cut; the pixels do not.
+            for keep in [bytes.len() / 2, 3 * bytes.len() / 4, bytes.len() - 16] {
+                let e = decode_photograph(&bytes[..keep], &path)
+                    .map(|_| ())
+                    .expect_err(&format!("{name} cut to {keep} bytes"));
+                assert!(e.to_string().contains(name), "{e}");
+                assert_eq!(photograph_size(&bytes[..keep], &path).unwrap(), (w, h));
+            }
+        }
     }
 
     #[test]

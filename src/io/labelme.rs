@@ -37,7 +37,7 @@ const SHAPE_TYPES: [&str; 10] = [
     "ai_mask",
 ];
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 struct RawFile {
     /// Required: every labelme file has it, and it tells a labelme file from other JSON.
     shapes: Vec<RawShape>,
@@ -49,7 +49,7 @@ struct RawFile {
     image_height: Option<u32>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 struct RawShape {
     label: String,
     points: Vec<[f64; 2]>,
@@ -84,6 +84,15 @@ pub fn read(path: &Path, vein_label: &str) -> Result<Annotations> {
 /// Parses labelme JSON; `file` names it in errors.
 pub fn parse(text: &str, file: &Path, vein_label: &str) -> Result<Annotations, InputError> {
     let raw: RawFile = crate::io::parse_json(text, file)?;
+    // Every point of every shape fits the image turned a quarter: drawn on a picture shown
+    // turned by its EXIF orientation.
+    let turned = match (raw.image_width, raw.image_height) {
+        (Some(w), Some(h)) if w != h => raw.shapes.iter().flat_map(|s| &s.points).all(|p| {
+            let t = OFF_IMAGE_TOLERANCE_PX;
+            p[0] >= -t && p[1] >= -t && p[0] <= f64::from(h) + t && p[1] <= f64::from(w) + t
+        }),
+        _ => false,
+    };
     let mut out = Annotations {
         image_path: raw.image_path,
         width: raw.image_width,
@@ -128,11 +137,20 @@ pub fn parse(text: &str, file: &Path, vein_label: &str) -> Result<Annotations, I
             if let Some((k, p)) = points.iter().enumerate().find(|(_, p)| {
                 p.x < -t || p.y < -t || p.x > f64::from(w) + t || p.y > f64::from(h) + t
             }) {
+                let hint = if turned {
+                    format!(
+                        "; every point fits a {h} × {w} image: drawn on the photograph shown \
+                         turned by its EXIF orientation? tcf, like COLMAP, uses the pixels as \
+                         stored: annotate the photograph unturned"
+                    )
+                } else {
+                    String::new()
+                };
                 return Err(InputError::new(
                     file,
                     format!("shapes[{i}].points[{k}]"),
                     format!(
-                        "expected a point on the {w} × {h} image, found [{}, {}]",
+                        "expected a point on the {w} × {h} image, found [{}, {}]{hint}",
                         p.x, p.y
                     ),
                 ));

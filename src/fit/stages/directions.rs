@@ -17,7 +17,7 @@ use crate::tcf::ControlSet;
 
 use super::{DirectionEnd, FitState, Stage};
 use crate::fit::context::{FitContext, Octave};
-use crate::fit::summary::StageSummary;
+use crate::fit::summary::{NOT_KEPT, StageSummary};
 
 /// Share of the cost a later start's end must save to be kept over an earlier one's (here
 /// on the directions' cost; the periods stage prices the ends again on the crests').
@@ -71,7 +71,7 @@ impl Stage for Directions {
             if i == kept {
                 state.set = end.clone();
             } else {
-                summary.name.push_str(" (not kept)");
+                summary.name.push_str(NOT_KEPT);
             }
             state.direction_ends.push(DirectionEnd {
                 log_index: state.log.stages.len(),

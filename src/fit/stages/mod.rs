@@ -8,8 +8,8 @@
 //! 1. [`start`]: vein normals from the strokes alone, and the half-turns between them;
 //! 2. [`directions`]: rotations (and turbulence) from the strokes' directions, from up to
 //!    three starts;
-//! 3. [`periods`]: the scale along each normal from the strokes' spacing, and the
-//!    normals' common sign;
+//! 3. [`periods`]: the scale along each normal from the strokes' spacing (a longer
+//!    period the strokes allow tried on the pixels), and the normals' common sign;
 //! 4. [`rolls`]: for turbulent sets, the roll about each normal and its sign;
 //! 5. [`crests`]: every geometric field from directions and crest levels, coarse to
 //!    fine over the turbulence octaves (2–5 repeat at each level);

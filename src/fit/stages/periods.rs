@@ -6,9 +6,16 @@
 //! Directions and free levels cannot tell a vein normal from its opposite, but crests can
 //! (the sine turned over puts its crests half a period away): of the set and the set with
 //! every seen normal turned over, each with its periods (and each as it is, where the
-//! photographs' field gave the scales), the one whose crest residuals cost least is kept. Fits nothing by least squares; it comes after the directions, since
-//! the spacing is measured along the normals they found, and before the crests, whose
-//! nearest-crest rule has a basin of a fraction of a period.
+//! photographs' field gave the scales), the one whose crest residuals cost least is kept.
+//!
+//! Where a point's strokes are also coherent at about twice its period (neighbours'
+//! strokes pooled half a period out of phase halve it), the longer period is tried on the
+//! kept set, both refined by the crests, and kept if the photographs' pixels are explained
+//! better by it: the strokes cannot tell a period from its half, the pixels can.
+//!
+//! Fits nothing by least squares itself; it comes after the directions, since the spacing
+//! is measured along the normals they found, and before the crests, whose nearest-crest
+//! rule has a basin of a fraction of a period.
 
 use crate::error::Result;
 use crate::project::{FitField, Levels};
@@ -18,10 +25,11 @@ use crate::tcf::ControlSet;
 use crate::tcf::texture_space::rotation;
 
 use super::directions::SECOND_START_GAIN;
-use super::{DirectionEnd, FitState, Stage};
+use super::{DirectionEnd, FitState, PixelSamples, Stage};
 use crate::fit::context::{FitContext, Octave};
-use crate::fit::init;
+use crate::fit::init::{self, StrokePeriod};
 use crate::fit::lm::NormalEquations;
+use crate::fit::summary::{NOT_KEPT, StageSummary};
 
 /// The periods and the normals' sign, at one level of the turbulence schedule (the first).
 pub struct Periods {
@@ -62,11 +70,11 @@ impl Stage for Periods {
         // narrow: a right geometry a little off in scale costs more, unrefined, than a
         // wrong one whose periods the strokes just gave.
         let levels = fit.solver().levels;
-        let mut best: Option<(usize, f64, ControlSet)> = None;
+        let mut best: Option<(usize, f64, WithPeriods)> = None;
         let mut pricing = Vec::new();
         let mut refined = Vec::new();
         for (e, end) in ends.iter().enumerate() {
-            let (set, unrefined) = self.best_of(fit, &state, end, &cost);
+            let (WithPeriods { set, longer }, unrefined) = self.best_of(fit, &state, end, &cost);
             let c = if ends.len() > 1 {
                 let problem = fit.problem(&fields, &set, Some(levels), octaves);
                 let label = state
@@ -87,10 +95,10 @@ impl Stage for Periods {
                 Some((_, best_cost, _)) => c < (1.0 - SECOND_START_GAIN) * best_cost,
             };
             if better {
-                best = Some((e, c, set));
+                best = Some((e, c, WithPeriods { set, longer }));
             }
         }
-        let Some((chosen, _, set)) = best else {
+        let Some((chosen, _, WithPeriods { set, longer })) = best else {
             return Ok(state);
         };
         state.set = set;
@@ -116,8 +124,14 @@ impl Stage for Periods {
                 summary.name.push_str(NOT_KEPT);
             }
         }
-        Ok(state)
+        self.longer_periods(fit, state, &longer, &fields)
     }
+}
+
+/// A candidate set and, per control point, the longer period its strokes allow.
+struct WithPeriods {
+    set: ControlSet,
+    longer: Vec<Option<StrokePeriod>>,
 }
 
 /// Vein axes closer than this are the same, degrees.
@@ -139,9 +153,6 @@ fn same_geometry(a: &ControlSet, b: &ControlSet) -> bool {
         })
 }
 
-/// What the stage log appends to a run that did not go on.
-const NOT_KEPT: &str = " (not kept)";
-
 impl Periods {
     /// Of one end of the directions stage, the set and its normals turned over, each with
     /// the periods the strokes show (and each as it is, where its scales are the
@@ -152,23 +163,26 @@ impl Periods {
         state: &FitState,
         end: &DirectionEnd,
         cost: &dyn Fn(&ControlSet) -> f64,
-    ) -> (ControlSet, f64) {
+    ) -> (WithPeriods, f64) {
         let flipped = flip_normals(&end.set, &state.seen);
-        let periodic: Vec<ControlSet> = [end.set.clone(), flipped.clone()]
-            .into_iter()
-            .map(|mut candidate| {
-                if fit.has(FitField::Scale) {
-                    init::initialise_periods(
-                        &mut candidate,
-                        &fit.observations,
-                        fit.pattern(self.octave.octaves),
-                        fit.crest,
-                        fit.has(FitField::Offset),
-                    );
-                }
-                candidate
-            })
-            .collect();
+        let (periodic, longer): (Vec<ControlSet>, Vec<Vec<Option<StrokePeriod>>>) =
+            [end.set.clone(), flipped.clone()]
+                .into_iter()
+                .map(|mut candidate| {
+                    let mut longer = vec![None; candidate.control_points.len()];
+                    if fit.has(FitField::Scale) {
+                        let periods = init::initialise_periods(
+                            &mut candidate,
+                            &fit.observations,
+                            fit.pattern(self.octave.octaves),
+                            fit.crest,
+                            fit.has(FitField::Offset),
+                        );
+                        longer = periods.iter().map(|p| p.and_then(|p| p.longer)).collect();
+                    }
+                    (candidate, longer)
+                })
+                .unzip();
         // The photographs' scales, each within a factor of the strokes' own spacing where
         // the strokes see the point: the crests cost falls as a scale shrinks (each stroke
         // finds a crest of its own), so a field misled by fine turbulence would win.
@@ -189,9 +203,78 @@ impl Periods {
         // The first of the lowest.
         let best =
             (1..costs.len()).fold(0, |best, i| if costs[i] < costs[best] { i } else { best });
-        (candidates[best].clone(), costs[best])
+        // The measured candidates are the periodic ones' normals, in the same order.
+        let longer = longer[best % 2].clone();
+        let set = candidates[best].clone();
+        (WithPeriods { set, longer }, costs[best])
+    }
+
+    /// Each seen point's longer period, where its strokes allow one, tried on the chosen
+    /// set: refined by the crests at this level and kept if the photographs' pixels (the
+    /// palette solved for each) are explained better by it. The crests cannot choose (a
+    /// period's every crest is also a crest of half of it, so its strokes fit both), and a
+    /// period that halved where neighbours' strokes pool out of phase would stay halved
+    /// through every later stage, which descend from it. Needs the pixels to be fitted
+    /// (`photometric_weight` > 0).
+    fn longer_periods(
+        &self,
+        fit: &FitContext<'_>,
+        mut state: FitState,
+        longer: &[Option<StrokePeriod>],
+        fields: &[FitField],
+    ) -> Result<FitState> {
+        let tried: Vec<(usize, StrokePeriod)> = longer
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| state.seen[*j])
+            .filter_map(|(j, p)| p.map(|p| (j, p)))
+            .collect();
+        if tried.is_empty() || fit.solver().photometric_weight <= 0.0 {
+            return Ok(state);
+        }
+        let pixels = PixelSamples::gather(fit, &state.set)?;
+        if pixels.samples.is_empty() {
+            return Ok(state);
+        }
+        let (octaves, levels) = (self.octave.octaves, fit.solver().levels);
+        let refine = |set: &ControlSet, name: &str| -> Result<(ControlSet, StageSummary)> {
+            let problem = fit.problem(fields, set, Some(levels), octaves);
+            let (x, summary) = fit.solve(name, &problem)?;
+            Ok((problem.set_at(&x), summary))
+        };
+        let (mut refined, mut summary) = match state.crests.take() {
+            Some(crests) => crests,
+            None => refine(&state.set, "crests")?,
+        };
+        let mut best = pixels.rms(fit, &refined, octaves);
+        for (j, period) in tried {
+            let mut candidate = state.set.clone();
+            period.apply(
+                &mut candidate.control_points[j],
+                fit.crest,
+                fit.has(FitField::Offset),
+            );
+            let (end, mut end_summary) = refine(
+                &candidate,
+                &format!("crests pricing point {j}'s longer period"),
+            )?;
+            let rms = pixels.rms(fit, &end, octaves);
+            if rms < (1.0 - LONGER_PERIOD_GAIN) * best {
+                summary.name.push_str(NOT_KEPT);
+                state.log.push(std::mem::replace(&mut summary, end_summary));
+                (state.set, refined, best) = (candidate, end, rms);
+            } else {
+                end_summary.name.push_str(NOT_KEPT);
+                state.log.push(end_summary);
+            }
+        }
+        state.crests = Some((refined, summary));
+        Ok(state)
     }
 }
+
+/// A longer period is kept if it lowers the pixels' RMS by at least this share.
+const LONGER_PERIOD_GAIN: f64 = 0.01;
 
 /// The photographs' scales may differ from the strokes' spacing by this factor at most.
 const FIELD_SPACING_FACTOR: f64 = 1.5;

@@ -27,12 +27,11 @@ use glam::DVec3;
 use crate::colour::luminance;
 use crate::error::Result;
 use crate::project::FitField;
+use crate::tcf::ControlSet;
 use crate::tcf::texture_space::rotation;
-use crate::tcf::{ControlSet, Tcf};
 use crate::texture::TextureKind;
 
-use super::{FitState, Stage};
-use crate::fit::colours::{ColourFit, colour_samples, linear_palette, solve_colours};
+use super::{FitState, PixelSamples, Stage};
 use crate::fit::context::FitContext;
 use crate::fit::summary::StageSummary;
 
@@ -96,19 +95,9 @@ fn phase_scales(set: &ControlSet, j: usize) -> Vec<f64> {
 impl Stage for UnseenPhases {
     fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
         let clock = Instant::now();
-        let samples = colour_samples(fit.dataset, fit.colour_stride)?;
-        let palette = |set: &ControlSet| -> ColourFit {
-            solve_colours(
-                &Tcf::new(set, fit.project().pattern),
-                &fit.weighting(set),
-                &samples,
-                &linear_palette(set, 1),
-                &linear_palette(set, 2),
-                fit.has(FitField::Colour1),
-                fit.has(FitField::Colour2),
-            )
-        };
-        let mut best = palette(&state.set).rms;
+        let mut pixels = PixelSamples::gather(fit, &state.set)?;
+        let octaves = fit.full_octaves();
+        let mut best = pixels.rms(fit, &state.set, octaves);
         let mut moved = 0;
         for _ in 0..SWEEPS {
             let mut changed = false;
@@ -118,7 +107,7 @@ impl Stage for UnseenPhases {
                     let p = &mut candidate.control_points[j];
                     let ratio = scale / p.scale[0];
                     p.scale = p.scale.map(|s| s * ratio);
-                    let rms = palette(&candidate).rms;
+                    let rms = pixels.rms(fit, &candidate, octaves);
                     if rms < best * (1.0 - PHASE_GAIN) {
                         (best, state.set, changed) = (rms, candidate, true);
                         moved += 1;
@@ -137,11 +126,12 @@ impl Stage for UnseenPhases {
             .all(|p| p.texture == TextureKind::Sine);
         let mut turned = false;
         if sine && state.seen.iter().all(|seen| !seen) {
-            let solved = palette(&state.set);
-            let (ground, veins) = solved
-                .colour1
+            pixels.solve_palette(fit, &state.set);
+            let (ground, veins) = pixels
+                .palette
+                .0
                 .iter()
-                .zip(&solved.colour2)
+                .zip(&pixels.palette.1)
                 .fold((0.0, 0.0), |(g, v), (c1, c2)| {
                     (g + luminance(*c1), v + luminance(*c2))
                 });
@@ -164,7 +154,7 @@ impl Stage for UnseenPhases {
         state.log.push(StageSummary::without_iterations(
             &name,
             state.seen.iter().filter(|seen| !**seen).count(),
-            3 * samples.len(),
+            3 * pixels.samples.len(),
             clock.elapsed().as_secs_f64(),
         ));
         Ok(state)
@@ -174,7 +164,7 @@ impl Stage for UnseenPhases {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tcf::Scratch;
+    use crate::tcf::{Scratch, Tcf};
     use crate::texture::PatternParams;
     use std::path::Path;
 

@@ -19,10 +19,11 @@ use crate::project::FitField;
 use crate::tcf::{ControlSet, Tcf};
 
 use super::{FitState, Stage};
-use crate::fit::colours::{ColourSample, colour_samples, linear_palette, solve_colours};
+use crate::fit::colours::{ColourFit, ColourSample, colour_samples, linear_palette, solve_colours};
 use crate::fit::context::FitContext;
 use crate::fit::problem::{GeometricProblem, Photometric};
 use crate::fit::weights::WeightTable;
+use crate::texture::PatternParams;
 
 /// Rounds of the pixel stage at most: geometry with the palette held, then the palette.
 const PIXEL_ROUNDS: usize = 3;
@@ -32,8 +33,9 @@ const TURBULENT_PIXEL_ROUNDS: usize = 1;
 
 /// Where the set is turbulent, the pixel stage ends when an iteration lowers its cost by
 /// less than this share: each costs the noise's derivatives at every pixel, and on the
-/// round trips the iterations past it moved the axes by thousandths of a degree.
-const TURBULENT_PIXEL_COST_TOLERANCE: f64 = 1e-4;
+/// hard round trips the iterations past it (up to 20 on a drum) moved the axes by under
+/// 0.01° but on one seed of fifteen (0.55° to 0.79°, within its goal).
+const TURBULENT_PIXEL_COST_TOLERANCE: f64 = 1e-3;
 
 /// The pixel stage ends when a round lowers its cost by less than this share.
 const PIXEL_ROUND_TOLERANCE: f64 = 1e-3;
@@ -81,17 +83,37 @@ impl PixelSamples {
         if self.samples.is_empty() {
             return;
         }
-        let palette = solve_colours(
-            &Tcf::new(set, fit.project().pattern),
+        let palette = self.closed_form(fit, set, fit.project().pattern);
+        self.scale = (PIXEL_SCALE_RMS * palette.rms).max(1e-4);
+        self.palette = (palette.colour1, palette.colour2);
+    }
+
+    /// RMS of these pixels (linear units) against `set` drawn at `octaves` of turbulence,
+    /// with the palette that fits them best in closed form: how well a geometry explains
+    /// the photographs whatever its colours (infinite where there are no pixels).
+    pub fn rms(&self, fit: &FitContext<'_>, set: &ControlSet, octaves: u32) -> f64 {
+        if self.samples.is_empty() {
+            return f64::INFINITY;
+        }
+        self.closed_form(fit, set, fit.pattern(octaves)).rms
+    }
+
+    /// The palette of `set`'s geometry drawn with `pattern`, in closed form.
+    fn closed_form(
+        &self,
+        fit: &FitContext<'_>,
+        set: &ControlSet,
+        pattern: PatternParams,
+    ) -> ColourFit {
+        solve_colours(
+            &Tcf::new(set, pattern),
             &fit.weighting(set),
             &self.samples,
             &linear_palette(set, 1),
             &linear_palette(set, 2),
             fit.has(FitField::Colour1),
             fit.has(FitField::Colour2),
-        );
-        self.scale = (PIXEL_SCALE_RMS * palette.rms).max(1e-4);
-        self.palette = (palette.colour1, palette.colour2);
+        )
     }
 
     /// `problem` with these pixels as residuals too, with weight `weight` against the
