@@ -293,3 +293,61 @@ fn a_killed_run_s_temporary_files_are_removed_by_the_next() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+#[test]
+fn a_bad_photograph_is_named_before_any_stage_runs() {
+    // The bundled drum with its first photograph cut to half its bytes: refused at once
+    // by fit, verify and run (exit 2, the photograph named), before a stage or a render
+    // is started, and nothing written.
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("drum");
+    let bundled = examples().join("drum-marble");
+    std::fs::create_dir_all(data.join("images")).unwrap();
+    std::fs::create_dir_all(data.join("annotations")).unwrap();
+    for entry in walk(&bundled) {
+        let to = data.join(entry.strip_prefix(&bundled).unwrap());
+        std::fs::copy(&entry, &to).unwrap();
+    }
+    let photo = data.join("images/drum_01.jpg");
+    let bytes = std::fs::read(&photo).unwrap();
+    std::fs::write(&photo, &bytes[..bytes.len() / 2]).unwrap();
+    let controls = data.join("controls.json");
+    let out = dir.path().join("out");
+    let (data, controls, out) = (
+        data.to_str().unwrap(),
+        controls.to_str().unwrap(),
+        out.to_str().unwrap(),
+    );
+    for args in [
+        vec!["fit", data, "-o", out],
+        vec!["run", data, "-o", out],
+        vec!["verify", data, "--controls", controls, "-o", out],
+    ] {
+        let o = run(&args, None);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("drum_01.jpg") && stderr.contains("decodes whole"),
+            "{stderr}"
+        );
+        assert!(
+            !stderr.contains("fitting") && !stderr.contains("render"),
+            "{stderr}"
+        );
+        assert!(!Path::new(out).exists(), "{args:?}");
+    }
+}
+
+/// Every file under `dir`, recursively.
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            files.extend(walk(&path));
+        } else {
+            files.push(path);
+        }
+    }
+    files
+}

@@ -5,6 +5,7 @@
 //! ([`FitContext::problem`]) and run them through it ([`FitContext::solve`]), so that a
 //! setting of `project.json` reaches every stage in one place.
 
+use std::sync::OnceLock;
 use std::time::Instant;
 
 use nalgebra::DVector;
@@ -16,7 +17,7 @@ use crate::tcf::ControlSet;
 use crate::texture::{PatternParams, TextureKind};
 
 use super::FitControl;
-use super::colours::colour_stride;
+use super::colours::{ColourSample, colour_samples, colour_stride};
 use super::lm::{self, LevenbergMarquardt, minimise};
 use super::observations::{Observations, SamplingSettings};
 use super::placement::place_control_points;
@@ -57,6 +58,9 @@ pub struct FitContext<'d> {
     pub schedule: Vec<u32>,
     /// Pixel stride of the colour samples.
     pub colour_stride: u32,
+    /// The photographs' colour samples at that stride, read when a stage first asks
+    /// ([`FitContext::colour_samples`]).
+    colour_samples: OnceLock<Vec<ColourSample>>,
 }
 
 /// One level of the turbulence schedule.
@@ -174,6 +178,7 @@ impl<'d> FitContext<'d> {
             turbulence_on,
             schedule,
             colour_stride: colour_stride(dataset),
+            colour_samples: OnceLock::new(),
         };
         Ok((context, set))
     }
@@ -194,7 +199,20 @@ impl<'d> FitContext<'d> {
             turbulence_on: self.turbulence_on,
             schedule: self.schedule.clone(),
             colour_stride: self.colour_stride,
+            colour_samples: OnceLock::new(),
         }
+    }
+
+    /// The photographs' colour samples every [`FitContext::colour_stride`] pixels on the
+    /// object: every photograph is decoded and every sample's ray cast once per fit, by
+    /// the first stage that asks, the roll search, the phases, the pixels and the colours
+    /// sharing them.
+    pub fn colour_samples(&self) -> Result<&[ColourSample]> {
+        if let Some(samples) = self.colour_samples.get() {
+            return Ok(samples);
+        }
+        let samples = colour_samples(self.dataset, self.colour_stride)?;
+        Ok(self.colour_samples.get_or_init(|| samples))
     }
 
     /// The project's settings.

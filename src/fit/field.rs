@@ -78,6 +78,8 @@ pub struct PhotoField {
     /// Per sample, the frequency of the veins across them, cycles per pixel (`None` where
     /// the spacing's window does not fit on the face).
     pub frequencies: Vec<Option<f64>>,
+    /// The grid's stride, pixels: the samples' spacing in each photograph.
+    pub stride_px: f64,
 }
 
 /// One photograph's measurement at a pixel.
@@ -104,7 +106,10 @@ pub fn measure(dataset: &Dataset) -> Result<PhotoField> {
     // A grid fine enough for the budget over all photographs (the object covers part of
     // each, so this errs on the side of more samples).
     let stride = ((object_pixels / MAX_SAMPLES as f64).sqrt().floor() as usize).max(4);
-    let mut field = PhotoField::default();
+    let mut field = PhotoField {
+        stride_px: stride as f64,
+        ..PhotoField::default()
+    };
     for (index, photo) in dataset.photos.iter().enumerate() {
         let image = photo.read_image()?;
         let (w, h) = (image.width as usize, image.height as usize);
@@ -498,7 +503,10 @@ fn even_faces(field: PhotoField) -> PhotoField {
         return field;
     };
     let mut seen = vec![0usize; counts.len()];
-    let mut out = PhotoField::default();
+    let mut out = PhotoField {
+        stride_px: field.stride_px,
+        ..PhotoField::default()
+    };
     for ((sample, frequency), b) in field.samples.into_iter().zip(field.frequencies).zip(bins) {
         // Keep the k-th of a bin of n when it starts a new share of cap/n.
         let k = seen[b];

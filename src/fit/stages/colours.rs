@@ -16,9 +16,7 @@ use rayon::prelude::*;
 use crate::tcf::{Scratch, Tcf};
 
 use super::{FitState, Stage};
-use crate::fit::colours::{
-    ColourSample, colour_samples, linear_palette, solve_colours, srgb_sigma,
-};
+use crate::fit::colours::{ColourSample, linear_palette, solve_colours, srgb_sigma};
 use crate::fit::context::FitContext;
 use crate::fit::summary::{StageSummary, Unobservable};
 use crate::fit::verdict::ColourExplained;
@@ -33,7 +31,7 @@ impl Stage for Colours {
         // The pixels the pixel stage compared, if it ran.
         let samples = match state.pixels.take() {
             Some(data) => data.samples,
-            None => colour_samples(fit.dataset, fit.colour_stride)?,
+            None => fit.colour_samples()?.to_vec(),
         };
         let set = &mut state.set;
         let tcf = Tcf::new(set, fit.project().pattern);

@@ -66,9 +66,10 @@ impl Stage for PhotographField {
         let PhotoField {
             samples,
             frequencies,
+            stride_px,
         } = measured;
         let observations =
-            Observations::of_directions(samples, &fit.weighting(&state.set), f64::NAN);
+            Observations::of_directions(samples, &fit.weighting(&state.set), stride_px);
         let on_field = fit.with_observations(observations);
         let inner = Start.run(&on_field, FitState::new(state.set.clone()))?;
         let inner = Directions {

@@ -19,7 +19,7 @@ use crate::project::FitField;
 use crate::tcf::{ControlSet, Tcf};
 
 use super::{FitState, Stage};
-use crate::fit::colours::{ColourFit, ColourSample, colour_samples, linear_palette, solve_colours};
+use crate::fit::colours::{ColourFit, ColourSample, linear_palette, solve_colours};
 use crate::fit::context::FitContext;
 use crate::fit::problem::{GeometricProblem, Photometric};
 use crate::fit::weights::WeightTable;
@@ -64,7 +64,7 @@ impl PixelSamples {
     /// points (whose positions the pixel stage does not move from these weights), and
     /// their palette and scale for `set`'s geometry.
     pub fn gather(fit: &FitContext<'_>, set: &ControlSet) -> Result<Self> {
-        let samples = colour_samples(fit.dataset, fit.colour_stride)?;
+        let samples = fit.colour_samples()?.to_vec();
         let positions: Vec<glam::DVec3> = samples.iter().map(|s| s.position).collect();
         let mut data = PixelSamples {
             table: fit.weighting(set).table(&positions),
