@@ -630,10 +630,10 @@ fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
     let sampling = SamplingSettings::of_dataset(&dataset);
     assert!((sampling.spacing_px - length / 100.0).abs() < 1e-9 * length);
     assert!(sampling.spacing_px > 4.0, "{}", sampling.spacing_px);
-    // The smallest stride that keeps every k-th vertex within the level budget.
-    let level_stride = vertices.div_ceil(60);
+    // A stride that keeps every k-th vertex and each stroke's last within the budget, or
+    // two a stroke where even those are more.
+    let level_stride = sampling.level_stride;
     assert!(level_stride > 1, "{vertices} vertices");
-    assert_eq!(sampling.level_stride, level_stride);
     // Budgets that do not bind, or none, leave the project's own spacing and stride.
     dataset.project.solver.max_colour_samples = 0;
     dataset.project.solver.max_direction_samples = 1_000_000;
@@ -659,10 +659,7 @@ fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
     // Every k-th vertex and each stroke's last (level samples that miss the mesh drop).
     assert_eq!(observations["level_stride"], level_stride);
     let levels = observations["level_samples"].as_u64().unwrap();
-    assert!(
-        levels <= (vertices / level_stride) as u64 + 2 * strokes,
-        "{levels} samples"
-    );
+    assert!(levels <= 60.max(2 * strokes), "{levels} samples");
     let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
     let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
     let errors = axis_errors(&truth, &fitted);

@@ -135,7 +135,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         &fit.observations,
         &photos,
         &levels,
-        state.colour_explained,
+        state.colour_explained.clone(),
         state.field_start.is_some(),
         solver.level_scale_px,
     );

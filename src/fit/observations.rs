@@ -148,18 +148,13 @@ impl SamplingSettings {
         } else {
             solver.sample_spacing_px
         };
-        let vertices: usize = dataset
+        let lengths: Vec<usize> = dataset
             .photos
             .iter()
             .flat_map(|photo| &photo.strokes)
             .map(Vec::len)
-            .sum();
-        let level_budget = solver.max_level_samples as usize;
-        let level_stride = if level_budget > 0 {
-            vertices.div_ceil(level_budget).max(1)
-        } else {
-            1
-        };
+            .collect();
+        let level_stride = level_stride(&lengths, solver.max_level_samples as usize);
         Self {
             spacing_px,
             level_stride,
@@ -168,8 +163,39 @@ impl SamplingSettings {
     }
 }
 
+/// The smallest stride at which strokes of `lengths` vertices give at most `budget` level
+/// samples (0: no budget, every vertex), or the longest stroke's length where even two a
+/// stroke are more.
+fn level_stride(lengths: &[usize], budget: usize) -> usize {
+    let longest = lengths.iter().copied().max().unwrap_or(1).max(1);
+    let kept = |stride: usize| -> usize {
+        lengths
+            .iter()
+            .map(|&n| (0..n).filter(|&k| is_level_vertex(k, n, stride)).count())
+            .sum()
+    };
+    if budget == 0 || kept(1) <= budget {
+        return 1;
+    }
+    // Fewer are kept as the stride grows: bisect for the first that fits.
+    let (mut fits, mut over) = (longest, 1);
+    if kept(fits) > budget {
+        return longest;
+    }
+    while fits - over > 1 {
+        let mid = (fits + over) / 2;
+        if kept(mid) <= budget {
+            fits = mid;
+        } else {
+            over = mid;
+        }
+    }
+    fits
+}
+
 /// Whether vertex `k` of a stroke of `n` is a level sample at `stride`: every stride-th
-/// from the first, and the last.
+/// from the first, and the last (`⌈(n − 1) / stride⌉ + 1` of them, fewer as the stride
+/// grows).
 fn is_level_vertex(k: usize, n: usize, stride: usize) -> bool {
     k.is_multiple_of(stride) || k + 1 == n
 }
@@ -490,6 +516,32 @@ mod tests {
         // A stroke keeps both its ends, whatever the stride.
         assert_eq!(kept(2, 50), [0, 1]);
         assert_eq!(kept(3, 50), [0, 2]);
+    }
+
+    #[test]
+    fn the_level_stride_is_the_smallest_within_the_budget() {
+        let count = |lengths: &[usize], stride: usize| -> usize {
+            lengths
+                .iter()
+                .map(|&n| (0..n).filter(|&k| is_level_vertex(k, n, stride)).count())
+                .sum()
+        };
+        let lengths: Vec<usize> = (0..500).map(|i| 2 + (i * 7) % 30).collect();
+        let all = count(&lengths, 1);
+        // Every budget from all vertices down to two a stroke (1 000).
+        assert!(all > 3 * 1_100);
+        for budget in [all, all - 1, all / 3, 1_100, 1_000] {
+            let stride = level_stride(&lengths, budget);
+            assert!(count(&lengths, stride) <= budget, "{budget}: {stride}");
+            assert!(
+                stride == 1 || count(&lengths, stride - 1) > budget,
+                "{budget}: {stride}"
+            );
+        }
+        assert_eq!(level_stride(&lengths, 0), 1);
+        // Two a stroke (1 000) are the fewest: a smaller budget gets them.
+        assert_eq!(count(&lengths, level_stride(&lengths, 10)), 1_000);
+        assert_eq!(level_stride(&[], 10), 1);
     }
 
     #[test]

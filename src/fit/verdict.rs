@@ -12,7 +12,11 @@
 //! - **colours**: a correct fit's texture accounts for most of the photographs' colour
 //!   variation on the object (the noise and what the model lacks stay); one whose veins do
 //!   not lie on the photographs' leaves the palette at the pixels' mean, explaining little
-//!   of it: below [`MIN_COLOUR_VARIANCE_EXPLAINED`] the palette does not follow them.
+//!   of it: below [`MIN_COLOUR_VARIANCE_EXPLAINED`] the palette does not follow them; and
+//!   the same around every control point (over the pixels where it weighs most, where
+//!   they vary enough to judge), for one wrong point among right ones explains the whole
+//!   well enough: on the marble slab fitted without the photographs' field, 66 % over the
+//!   object, 78 % and 89 % around two points, 14 % around the third, 9° off.
 //!
 //! It names the photographs and control points whose strokes disagree, so a user knows
 //! where to look (a wrong pose, a wrong `NAME`, strokes on another stone).
@@ -40,7 +44,7 @@ const NAMED_UNEXPLAINED_SHARE: f64 = 0.5;
 const NAMED_MIN_STROKES: usize = 2;
 
 /// How well the fitted palette and texture reproduce the photographs' pixels.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ColourExplained {
     /// RMS of the colour residuals `observed − f · colour(P)`, linear units, over the
     /// pixels and channels compared.
@@ -51,7 +55,39 @@ pub struct ColourExplained {
     pub variance_explained: f64,
     /// Pixels compared.
     pub pixels: usize,
+    /// The same per control point, over the pixels where it weighs most.
+    #[serde(default)]
+    pub regions: Vec<RegionColour>,
 }
+
+/// [`ColourExplained`] over the pixels where one control point weighs most.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RegionColour {
+    /// The control point.
+    pub control_point: usize,
+    /// Pixels compared.
+    pub pixels: usize,
+    /// Share of these pixels' colour variance (about their own mean) the texture explains.
+    pub variance_explained: f64,
+    /// Their colour variance per pixel over the whole object's: a region with little to
+    /// explain (plain stone, or noise alone) is not judged by its share.
+    pub relative_variance: f64,
+}
+
+impl RegionColour {
+    /// Whether the region is judged: enough pixels, and enough colour variation that its
+    /// share explained is not the noise's.
+    pub fn judged(&self) -> bool {
+        self.pixels >= MIN_REGION_PIXELS && self.relative_variance >= MIN_REGION_VARIANCE
+    }
+}
+
+/// Pixels a control point's region needs to be judged on its own.
+pub const MIN_REGION_PIXELS: usize = 200;
+
+/// Colour variance per pixel, as a share of the whole object's, a region needs to be
+/// judged on its own.
+pub const MIN_REGION_VARIANCE: f64 = 0.25;
 
 /// `summary.json` → `verdict`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -133,15 +169,37 @@ pub fn judge(
              {VERTEX_LIMIT_SCALES} times the annotation noise solver.level_scale_px"
         ));
     }
-    if let Some(c) = colour
-        && (c.variance_explained.is_nan() || c.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED)
-    {
-        reasons.push(format!(
-            "the fitted texture explains {:.0} % of the photographs' colour variance on the \
-             object (at least {:.0} % expected): its veins do not lie on the photographs' veins",
-            100.0 * c.variance_explained,
-            100.0 * MIN_COLOUR_VARIANCE_EXPLAINED
-        ));
+    let mut named_points = disagreeing_points(points, observations, &unexplained_in);
+    if let Some(c) = &colour {
+        if c.variance_explained.is_nan() || c.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED {
+            reasons.push(format!(
+                "the fitted texture explains {:.0} % of the photographs' colour variance on the \
+                 object (at least {:.0} % expected): its veins do not lie on the photographs' veins",
+                100.0 * c.variance_explained,
+                100.0 * MIN_COLOUR_VARIANCE_EXPLAINED
+            ));
+        } else {
+            // Explained on the whole, yet not around some point: one wrong point among
+            // right ones (a wrong tilt on one face of a slab).
+            for r in c.regions.iter().filter(|r| r.judged()) {
+                if r.variance_explained.is_nan()
+                    || r.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED
+                {
+                    reasons.push(format!(
+                        "around control point {} the fitted texture explains {:.0} % of the \
+                         photographs' colour variance (at least {:.0} % expected; {:.0} % over \
+                         the whole object): its veins there do not lie on the photographs' veins",
+                        r.control_point,
+                        100.0 * r.variance_explained,
+                        100.0 * MIN_COLOUR_VARIANCE_EXPLAINED,
+                        100.0 * c.variance_explained
+                    ));
+                    named_points.push(r.control_point);
+                }
+            }
+            named_points.sort_unstable();
+            named_points.dedup();
+        }
     }
     let named_photos = photos
         .iter()
@@ -168,7 +226,7 @@ pub fn judge(
         colour,
         min_colour_variance_explained: MIN_COLOUR_VARIANCE_EXPLAINED,
         photos: named_photos,
-        control_points: disagreeing_points(points, observations, &unexplained_in),
+        control_points: named_points,
     }
 }
 
@@ -210,4 +268,70 @@ fn disagreeing_points(
                 && unexplained[j] as f64 > NAMED_UNEXPLAINED_SHARE * drawn[j] as f64
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::weights::Weighting;
+
+    fn region(control_point: usize, variance_explained: f64) -> RegionColour {
+        RegionColour {
+            control_point,
+            pixels: 6_000,
+            variance_explained,
+            relative_variance: 1.0,
+        }
+    }
+
+    /// The verdict on colours alone (no strokes; the photographs' field measured).
+    fn on_colours(variance_explained: f64, regions: Vec<RegionColour>) -> Verdict {
+        let weighting = Weighting::new(&[glam::DVec3::ZERO], 2.0, 1.0, 0);
+        let observations = Observations::of_directions(Vec::new(), &weighting, 4.0);
+        let colour = ColourExplained {
+            rms: 0.05,
+            variance_explained,
+            pixels: 18_000,
+            regions,
+        };
+        judge(3, &observations, &[], &[], Some(colour), true, 1.5)
+    }
+
+    #[test]
+    fn one_region_the_texture_does_not_explain_is_named() {
+        // The marble slab fitted without the photographs' field, one point 9° off.
+        let v = on_colours(
+            0.659,
+            vec![region(0, 0.78), region(1, 0.14), region(2, 0.89)],
+        );
+        assert!(!v.explained);
+        assert_eq!(v.control_points, [1]);
+        assert_eq!(v.reasons.len(), 1);
+        assert!(v.reasons[0].contains("around control point 1") && v.reasons[0].contains("14 %"));
+        // Every region explained, as a correct fit leaves them.
+        let v = on_colours(
+            0.954,
+            vec![region(0, 0.97), region(1, 0.94), region(2, 0.95)],
+        );
+        assert!(v.explained, "{:?}", v.reasons);
+    }
+
+    #[test]
+    fn regions_too_small_or_too_plain_to_judge_are_not_judged() {
+        let plain = RegionColour {
+            relative_variance: 0.1,
+            ..region(1, 0.14)
+        };
+        let small = RegionColour {
+            pixels: 50,
+            ..region(2, -0.5)
+        };
+        let v = on_colours(0.9, vec![region(0, 0.95), plain, small]);
+        assert!(v.explained, "{:?}", v.reasons);
+        assert!(!plain.judged() && !small.judged() && region(0, 0.1).judged());
+        // The whole's own limit comes first, and alone.
+        let v = on_colours(0.3, vec![region(0, 0.1), region(1, 0.2), region(2, 0.9)]);
+        assert_eq!(v.reasons.len(), 1);
+        assert!(v.reasons[0].contains("30 %"), "{:?}", v.reasons);
+    }
 }

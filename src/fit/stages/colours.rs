@@ -19,7 +19,7 @@ use super::{FitState, Stage};
 use crate::fit::colours::{ColourSample, linear_palette, solve_colours, srgb_sigma};
 use crate::fit::context::FitContext;
 use crate::fit::summary::{StageSummary, Unobservable};
-use crate::fit::verdict::ColourExplained;
+use crate::fit::verdict::{ColourExplained, RegionColour};
 
 /// The palette's closed-form fit.
 pub struct Colours;
@@ -110,38 +110,108 @@ impl Stage for Colours {
 
 /// The pixels `samples` against the fitted set `tcf`: the residuals `observed − f ·
 /// colour(P)` (f the sample's shading) and the share of the observed colours' variance
-/// they leave, every channel about its own mean. With no variance to explain (one flat
+/// they leave, every channel about its own mean, over all of them and over each control
+/// point's region (the pixels where it weighs most). With no variance to explain (one flat
 /// colour, or no pixels) the texture explains all of it.
 fn colour_explained(tcf: &Tcf, samples: &[ColourSample]) -> ColourExplained {
     // Per pixel in parallel, summed in order: the same bits on any number of threads.
-    let per_pixel: Vec<f64> = samples
+    let per_pixel: Vec<(usize, f64)> = samples
         .par_iter()
         .map_init(Scratch::default, |scratch, s| {
             let model = tcf.evaluate(s.position, scratch).colour;
-            (0..3)
+            let residual = (0..3)
                 .map(|c| (s.observed[c] - s.shading * model[c]).powi(2))
-                .sum::<f64>()
+                .sum::<f64>();
+            let weights = tcf.weights(s.position, scratch);
+            let dominant = (0..weights.len())
+                .max_by(|&a, &b| weights[a].total_cmp(&weights[b]))
+                .unwrap_or(0);
+            (dominant, residual)
         })
         .collect();
-    let residual_squares: f64 = per_pixel.iter().sum();
-    let n = samples.len().max(1) as f64;
-    let mean: [f64; 3] =
-        std::array::from_fn(|c| samples.iter().map(|s| s.observed[c]).sum::<f64>() / n);
-    let total_squares: f64 = samples
+    let whole = Explained::of(samples.iter().zip(&per_pixel).map(|(s, (_, r))| (s, *r)));
+    // Per region in one pass: the count, the residuals, and the colours' sums and sums of
+    // squares (colours in [0, 1]: the variance from them loses ~1e-11 at 500 000 pixels).
+    let mut sums = vec![(0usize, 0.0, [0.0; 3], [0.0; 3]); tcf.len()];
+    for (s, &(j, r)) in samples.iter().zip(&per_pixel) {
+        let (n, residual, sum, squares) = &mut sums[j];
+        *n += 1;
+        *residual += r;
+        for c in 0..3 {
+            sum[c] += s.observed[c];
+            squares[c] += s.observed[c] * s.observed[c];
+        }
+    }
+    let per_pixel_total = whole.total / whole.pixels.max(1) as f64;
+    let regions = sums
         .iter()
-        .map(|s| {
-            (0..3)
-                .map(|c| (s.observed[c] - mean[c]).powi(2))
-                .sum::<f64>()
+        .enumerate()
+        .map(|(j, &(n, residual, sum, squares))| {
+            let total: f64 = (0..3)
+                .map(|c| (squares[c] - sum[c] * sum[c] / n.max(1) as f64).max(0.0))
+                .sum();
+            let region = Explained {
+                pixels: n,
+                residual,
+                total,
+            };
+            RegionColour {
+                control_point: j,
+                pixels: n,
+                variance_explained: region.share(),
+                relative_variance: if per_pixel_total > 0.0 && n > 0 {
+                    total / n as f64 / per_pixel_total
+                } else {
+                    0.0
+                },
+            }
         })
-        .sum();
+        .collect();
     ColourExplained {
-        rms: (residual_squares / (3.0 * n)).sqrt(),
-        variance_explained: if total_squares > 0.0 {
-            1.0 - residual_squares / total_squares
+        rms: (whole.residual / (3.0 * whole.pixels.max(1) as f64)).sqrt(),
+        variance_explained: whole.share(),
+        pixels: samples.len(),
+        regions,
+    }
+}
+
+/// Sums of squares over some pixels: the residuals' and the observed colours' about
+/// their own mean (per channel).
+struct Explained {
+    pixels: usize,
+    residual: f64,
+    total: f64,
+}
+
+impl Explained {
+    /// Over `(sample, squared residual summed over the channels)` pairs, in order.
+    fn of<'a>(pixels: impl Iterator<Item = (&'a ColourSample, f64)> + Clone) -> Self {
+        let n = pixels.clone().count();
+        let mean: [f64; 3] = std::array::from_fn(|c| {
+            pixels.clone().map(|(s, _)| s.observed[c]).sum::<f64>() / n.max(1) as f64
+        });
+        let total = pixels
+            .clone()
+            .map(|(s, _)| {
+                (0..3)
+                    .map(|c| (s.observed[c] - mean[c]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum();
+        Self {
+            pixels: n,
+            residual: pixels.map(|(_, r)| r).sum(),
+            total,
+        }
+    }
+
+    /// The share of the variance explained, `1 − residual / total` (1 where there is no
+    /// variance to explain).
+    fn share(&self) -> f64 {
+        if self.total > 0.0 {
+            1.0 - self.residual / self.total
         } else {
             1.0
-        },
-        pixels: samples.len(),
+        }
     }
 }
