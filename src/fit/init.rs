@@ -353,8 +353,7 @@ impl StrokePeriod {
     /// `offset_too` its offset moved along the normal to put a crest (phase `crest`) at
     /// the crest position.
     pub fn apply(&self, point: &mut ControlPoint, crest: f64, offset_too: bool) {
-        let ratio = self.period / point.scale[0];
-        point.scale = point.scale.map(|s| s * ratio);
+        point.set_scale_across(self.period);
         if offset_too {
             // φ = N·(P − T)/s: moving T by δ along N shifts ψ by −δ; put a crest at
             // ψ = crest_position, i.e. ψ − δ ≡ crest · p.

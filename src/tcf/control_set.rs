@@ -115,6 +115,15 @@ fn default_radius() -> f64 {
     1.0
 }
 
+impl ControlPoint {
+    /// Sets the scale across the veins (x′) to `across`, the scales along them in the
+    /// same proportion: the noise of a turbulent texture keeps its shape.
+    pub fn set_scale_across(&mut self, across: f64) {
+        let ratio = across / self.scale[0];
+        self.scale = self.scale.map(|s| s * ratio);
+    }
+}
+
 impl ControlSet {
     /// The crest level the set's strokes follow (SPEC §4): that of its first control
     /// point with a vein texture ([`TextureKind::crest_level`]); `None` without one.

@@ -217,8 +217,7 @@ fn fit_scales(
     }
     for (j, p) in set.control_points.iter_mut().enumerate() {
         if seen[j] {
-            let ratio = solution[j] / p.scale[0];
-            p.scale = p.scale.map(|s| s * ratio);
+            p.set_scale_across(solution[j]);
         }
     }
     true

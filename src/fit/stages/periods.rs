@@ -25,7 +25,8 @@ use crate::tcf::ControlSet;
 use crate::tcf::texture_space::rotation;
 
 use super::directions::SECOND_START_GAIN;
-use super::{DirectionEnd, FitState, PixelSamples, Stage};
+use super::pixels::pixels_rms;
+use super::{DirectionEnd, FitState, Stage};
 use crate::fit::context::{FitContext, Octave};
 use crate::fit::init::{self, StrokePeriod};
 use crate::fit::lm::NormalEquations;
@@ -211,11 +212,11 @@ impl Periods {
 
     /// Each seen point's longer period, where its strokes allow one, tried on the chosen
     /// set: refined by the crests at this level and kept if the photographs' pixels (the
-    /// palette solved for each) are explained better by it. The crests cannot choose (a
-    /// period's every crest is also a crest of half of it, so its strokes fit both), and a
-    /// period that halved where neighbours' strokes pool out of phase would stay halved
-    /// through every later stage, which descend from it. Needs the pixels to be fitted
-    /// (`photometric_weight` > 0).
+    /// palette solved for each, [`pixels_rms`]) are explained better by it. The crests
+    /// cannot choose (a period's every crest is also a crest of half of it, so its strokes
+    /// fit both), and a period that halved where neighbours' strokes pool out of phase
+    /// would stay halved through every later stage, which descend from it. Needs the
+    /// pixels to be fitted (`photometric_weight` > 0).
     fn longer_periods(
         &self,
         fit: &FitContext<'_>,
@@ -232,8 +233,8 @@ impl Periods {
         if tried.is_empty() || fit.solver().photometric_weight <= 0.0 {
             return Ok(state);
         }
-        let pixels = PixelSamples::gather(fit, &state.set)?;
-        if pixels.samples.is_empty() {
+        let pixels = fit.colour_samples()?;
+        if pixels.is_empty() {
             return Ok(state);
         }
         let (octaves, levels) = (self.octave.octaves, fit.solver().levels);
@@ -246,7 +247,7 @@ impl Periods {
             Some(crests) => crests,
             None => refine(&state.set, "crests")?,
         };
-        let mut best = pixels.rms(fit, &refined, octaves);
+        let mut best = pixels_rms(fit, pixels, &refined, octaves);
         for (j, period) in tried {
             let mut candidate = state.set.clone();
             period.apply(
@@ -258,7 +259,7 @@ impl Periods {
                 &candidate,
                 &format!("crests pricing point {j}'s longer period"),
             )?;
-            let rms = pixels.rms(fit, &end, octaves);
+            let rms = pixels_rms(fit, pixels, &end, octaves);
             if rms < (1.0 - LONGER_PERIOD_GAIN) * best {
                 summary.name.push_str(NOT_KEPT);
                 state.log.push(std::mem::replace(&mut summary, end_summary));
@@ -295,8 +296,7 @@ fn within_spacing(set: &mut ControlSet, periods: &ControlSet, seen: &[bool]) {
             q.scale[0] * FIELD_SPACING_FACTOR,
         );
         if low > 0.0 && low.is_finite() && high.is_finite() {
-            let ratio = p.scale[0].clamp(low, high) / p.scale[0];
-            p.scale = p.scale.map(|s| s * ratio);
+            p.set_scale_across(p.scale[0].clamp(low, high));
         }
     }
 }

@@ -31,7 +31,8 @@ use crate::tcf::ControlSet;
 use crate::tcf::texture_space::rotation;
 use crate::texture::TextureKind;
 
-use super::{FitState, PixelSamples, Stage};
+use super::pixels::{closed_form_palette, pixels_rms};
+use super::{FitState, Stage};
 use crate::fit::context::FitContext;
 use crate::fit::summary::StageSummary;
 
@@ -95,19 +96,17 @@ fn phase_scales(set: &ControlSet, j: usize) -> Vec<f64> {
 impl Stage for UnseenPhases {
     fn run(&self, fit: &FitContext<'_>, mut state: FitState) -> Result<FitState> {
         let clock = Instant::now();
-        let mut pixels = PixelSamples::gather(fit, &state.set)?;
+        let pixels = fit.colour_samples()?;
         let octaves = fit.full_octaves();
-        let mut best = pixels.rms(fit, &state.set, octaves);
+        let mut best = pixels_rms(fit, pixels, &state.set, octaves);
         let mut moved = 0;
         for _ in 0..SWEEPS {
             let mut changed = false;
             for j in (0..state.set.control_points.len()).filter(|&j| !state.seen[j]) {
                 for scale in phase_scales(&state.set, j) {
                     let mut candidate = state.set.clone();
-                    let p = &mut candidate.control_points[j];
-                    let ratio = scale / p.scale[0];
-                    p.scale = p.scale.map(|s| s * ratio);
-                    let rms = pixels.rms(fit, &candidate, octaves);
+                    candidate.control_points[j].set_scale_across(scale);
+                    let rms = pixels_rms(fit, pixels, &candidate, octaves);
                     if rms < best * (1.0 - PHASE_GAIN) {
                         (best, state.set, changed) = (rms, candidate, true);
                         moved += 1;
@@ -126,12 +125,11 @@ impl Stage for UnseenPhases {
             .all(|p| p.texture == TextureKind::Sine);
         let mut turned = false;
         if sine && state.seen.iter().all(|seen| !seen) {
-            pixels.solve_palette(fit, &state.set);
-            let (ground, veins) = pixels
-                .palette
-                .0
+            let solved = closed_form_palette(fit, pixels, &state.set, fit.project().pattern);
+            let (ground, veins) = solved
+                .colour1
                 .iter()
-                .zip(&pixels.palette.1)
+                .zip(&solved.colour2)
                 .fold((0.0, 0.0), |(g, v), (c1, c2)| {
                     (g + luminance(*c1), v + luminance(*c2))
                 });
@@ -154,7 +152,7 @@ impl Stage for UnseenPhases {
         state.log.push(StageSummary::without_iterations(
             &name,
             state.seen.iter().filter(|seen| !**seen).count(),
-            3 * pixels.samples.len(),
+            3 * pixels.len(),
             clock.elapsed().as_secs_f64(),
         ));
         Ok(state)

@@ -33,8 +33,8 @@ const TURBULENT_PIXEL_ROUNDS: usize = 1;
 
 /// Where the set is turbulent, the pixel stage ends when an iteration lowers its cost by
 /// less than this share: each costs the noise's derivatives at every pixel, and on the
-/// hard round trips the iterations past it (up to 20 on a drum) moved the axes by under
-/// 0.01° but on one seed of fifteen (0.55° to 0.79°, within its goal).
+/// hard round trips the iterations past it (up to 20 on a drum) moved the axes by 0.01°
+/// at most but on one seed of fifteen (0.55° to 0.79°, within its goal).
 const TURBULENT_PIXEL_COST_TOLERANCE: f64 = 1e-3;
 
 /// The pixel stage ends when a round lowers its cost by less than this share.
@@ -83,37 +83,9 @@ impl PixelSamples {
         if self.samples.is_empty() {
             return;
         }
-        let palette = self.closed_form(fit, set, fit.project().pattern);
+        let palette = closed_form_palette(fit, &self.samples, set, fit.project().pattern);
         self.scale = (PIXEL_SCALE_RMS * palette.rms).max(1e-4);
         self.palette = (palette.colour1, palette.colour2);
-    }
-
-    /// RMS of these pixels (linear units) against `set` drawn at `octaves` of turbulence,
-    /// with the palette that fits them best in closed form: how well a geometry explains
-    /// the photographs whatever its colours (infinite where there are no pixels).
-    pub fn rms(&self, fit: &FitContext<'_>, set: &ControlSet, octaves: u32) -> f64 {
-        if self.samples.is_empty() {
-            return f64::INFINITY;
-        }
-        self.closed_form(fit, set, fit.pattern(octaves)).rms
-    }
-
-    /// The palette of `set`'s geometry drawn with `pattern`, in closed form.
-    fn closed_form(
-        &self,
-        fit: &FitContext<'_>,
-        set: &ControlSet,
-        pattern: PatternParams,
-    ) -> ColourFit {
-        solve_colours(
-            &Tcf::new(set, pattern),
-            &fit.weighting(set),
-            &self.samples,
-            &linear_palette(set, 1),
-            &linear_palette(set, 2),
-            fit.has(FitField::Colour1),
-            fit.has(FitField::Colour2),
-        )
     }
 
     /// `problem` with these pixels as residuals too, with weight `weight` against the
@@ -135,6 +107,40 @@ impl PixelSamples {
         // The far field again, now with the pixels.
         problem.with_far_field()
     }
+}
+
+/// The palette of `set`'s geometry drawn with `pattern` that fits the pixels `samples`
+/// best, in closed form.
+pub fn closed_form_palette(
+    fit: &FitContext<'_>,
+    samples: &[ColourSample],
+    set: &ControlSet,
+    pattern: PatternParams,
+) -> ColourFit {
+    solve_colours(
+        &Tcf::new(set, pattern),
+        &fit.weighting(set),
+        samples,
+        &linear_palette(set, 1),
+        &linear_palette(set, 2),
+        fit.has(FitField::Colour1),
+        fit.has(FitField::Colour2),
+    )
+}
+
+/// RMS of the pixels `samples` (linear units) against `set` drawn at `octaves` of
+/// turbulence, with the palette that fits them best in closed form: how well a geometry
+/// explains the photographs whatever its colours (infinite where there are no pixels).
+pub fn pixels_rms(
+    fit: &FitContext<'_>,
+    samples: &[ColourSample],
+    set: &ControlSet,
+    octaves: u32,
+) -> f64 {
+    if samples.is_empty() {
+        return f64::INFINITY;
+    }
+    closed_form_palette(fit, samples, set, fit.pattern(octaves)).rms
 }
 
 /// The pixel stage's rounds.
