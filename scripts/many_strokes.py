@@ -2,15 +2,15 @@
 """Many strokes: the bundled drum (data/examples/drum-marble) with every stroke drawn again
 and again, as a team of annotators would, until there are about N strokes.
 
-Each copy of a stroke has every vertex moved by Gaussian jitter (sigma 0.5 px, seeded),
-so the copies agree as independent tracings of the same vein do; the photographs, the
+Each copy of a stroke has every vertex moved by Gaussian jitter (sigma 0.5 px by default,
+`--jitter`; seeded), so the copies agree as independent tracings of the same vein do; the photographs, the
 cameras and the truth are the bundled dataset's. `tcf fit` runs from the default start
 under /usr/bin/time, and the script prints the wall time, the peak resident memory, the
 samples the fit used (summary.json -> observations: direction and level samples, their
 spacing and level stride) and the median vein-axis error against truth.json. Usage:
 
-    scripts/many_strokes.py [--strokes 10000] [--work target/many_strokes]
-        [--solver '{"max_level_samples": 0}']
+    scripts/many_strokes.py [--strokes 10000] [--jitter 0.5] [--work target/many_strokes]
+        [--solver '{"same_vein_px": 0}']
 
 Standard library only, besides the release build of tcf.
 """
@@ -32,8 +32,8 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from compare_sets import axis  # noqa: E402
 
 
-def copied_strokes(annotation, copies, rng):
-    """The labelme file with every vein stroke copied `copies` times, jittered."""
+def copied_strokes(annotation, copies, rng, jitter):
+    """The labelme file with every vein stroke copied `copies` times, jittered by `jitter` px."""
     shapes = []
     for shape in annotation["shapes"]:
         shapes.append(shape)
@@ -41,7 +41,7 @@ def copied_strokes(annotation, copies, rng):
             continue
         for _ in range(copies - 1):
             copy = dict(shape)
-            copy["points"] = [[x + rng.gauss(0, 0.5), y + rng.gauss(0, 0.5)] for x, y in shape["points"]]
+            copy["points"] = [[x + rng.gauss(0, jitter), y + rng.gauss(0, jitter)] for x, y in shape["points"]]
             shapes.append(copy)
     return dict(annotation, shapes=shapes)
 
@@ -49,6 +49,7 @@ def copied_strokes(annotation, copies, rng):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--strokes", type=int, default=10_000)
+    parser.add_argument("--jitter", type=float, default=0.5, help="vertex jitter of each copy, px")
     parser.add_argument("--work", default=str(ROOT / "target" / "many_strokes"))
     parser.add_argument("--solver", help="JSON merged into project.json's solver")
     args = parser.parse_args()
@@ -63,7 +64,7 @@ def main():
     copies = max(1, round(args.strokes / strokes))
     rng = random.Random(1)
     for f, a in zip(files, annotations):
-        f.write_text(json.dumps(copied_strokes(a, copies, rng)))
+        f.write_text(json.dumps(copied_strokes(a, copies, rng, args.jitter)))
     if args.solver:
         project = json.loads((data / "project.json").read_text())
         project.setdefault("solver", {}).update(json.loads(args.solver))
@@ -85,7 +86,8 @@ def main():
         angles.append(math.degrees(math.acos(min(1.0, dot))))
     angles.sort()
     o = summary["observations"]
-    print(f"strokes {o['strokes']} ({strokes} drawn {copies} times), direction samples "
+    print(f"strokes {o['strokes']} ({strokes} drawn {copies} times, {o.get('merged_strokes', 0)} "
+          f"merged), direction samples "
           f"{o['direction_samples']} every {o['sample_spacing_px']:.2f} px, level samples "
           f"{o['level_samples']} (every {o.get('level_stride', 1)}th vertex)")
     print(f"time {seconds:.1f} s, peak memory {peak_kb / 1024:.0f} MB, "

@@ -278,6 +278,9 @@ pub struct Solver {
     pub level_scale_px: f64,
     /// Spacing of direction samples along strokes, pixels.
     pub sample_spacing_px: f64,
+    /// Strokes of one photograph that trace the same vein (every vertex of each within
+    /// this many pixels of the other) are merged into one, their mean (0: none merged).
+    pub same_vein_px: f64,
     /// Samples seen more obliquely than this are dropped, degrees from the normal.
     pub max_view_angle_deg: f64,
     /// Level model of the last stage.
@@ -333,6 +336,7 @@ impl Default for Solver {
             direction_scale: 0.2,
             level_scale_px: 1.5,
             sample_spacing_px: 4.0,
+            same_vein_px: 3.0,
             max_view_angle_deg: 75.0,
             levels: Levels::Crest,
             max_iterations: 100,
@@ -573,6 +577,13 @@ impl Project {
                 "solver.max_view_angle_deg",
                 "an angle in (0, 90) degrees",
                 v.max_view_angle_deg.to_string(),
+            ));
+        }
+        if !(v.same_vein_px.is_finite() && v.same_vein_px >= 0.0) {
+            return Err(bad(
+                "solver.same_vein_px",
+                "a finite number of pixels >= 0",
+                v.same_vein_px.to_string(),
             ));
         }
         if !(v.photometric_weight.is_finite() && v.photometric_weight >= 0.0) {

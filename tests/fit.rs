@@ -666,6 +666,89 @@ fn the_samples_are_thinned_to_the_budgets_the_project_sets() {
     assert!(median(&errors) <= 2.0, "{errors:?}");
 }
 
+/// Every vein stroke of the labelme files in `annotations` drawn `copies` times, each copy's
+/// vertices moved by up to ±`jitter_px` (a fixed pattern, not random).
+fn draw_every_stroke_again(annotations: &Path, copies: usize, jitter_px: f64) {
+    for entry in std::fs::read_dir(annotations).unwrap() {
+        let path = entry.unwrap().path();
+        let mut file: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let shapes = file["shapes"].as_array().unwrap().clone();
+        let mut drawn = Vec::new();
+        for (s, shape) in shapes.into_iter().enumerate() {
+            let vein = shape["label"] == "vein";
+            drawn.push(shape.clone());
+            for copy in 1..if vein { copies } else { 1 } {
+                let mut again = shape.clone();
+                for (k, point) in again["points"]
+                    .as_array_mut()
+                    .unwrap()
+                    .iter_mut()
+                    .enumerate()
+                {
+                    let phase = (s * 31 + copy * 17 + k * 7) as f64;
+                    let (dx, dy) = (phase.sin() * jitter_px, (1.3 * phase).cos() * jitter_px);
+                    let (x, y) = (point[0].as_f64().unwrap(), point[1].as_f64().unwrap());
+                    *point = serde_json::json!([x + dx, y + dy]);
+                }
+                drawn.push(again);
+            }
+        }
+        file["shapes"] = serde_json::Value::Array(drawn);
+        std::fs::write(&path, file.to_string()).unwrap();
+    }
+}
+
+#[test]
+fn a_vein_drawn_many_times_counts_once() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        TURNED,
+        r#"{"fit": ["rotation", "scale"], "annotations": {"jitter_px": 0.3, "max_strokes": 25}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let once = fit_quietly(&data, &dir.path().join("once"));
+    let strokes = once["observations"]["strokes"].as_u64().unwrap();
+    assert_eq!(once["observations"]["merged_strokes"], 0, "{once}");
+    // Four annotators more, each within a pixel of the first.
+    draw_every_stroke_again(&data.join("annotations"), 5, 1.0);
+    let out = dir.path().join("five");
+    let five = fit_quietly(&data, &out);
+    let observations = &five["observations"];
+    assert_eq!(observations["strokes"].as_u64().unwrap(), 5 * strokes);
+    assert_eq!(
+        observations["merged_strokes"].as_u64().unwrap(),
+        4 * strokes
+    );
+    // As many samples as the veins drawn once give (the mean tracing is as long, to a
+    // sample a stroke).
+    let samples = |s: &serde_json::Value, kind: &str| s["observations"][kind].as_i64().unwrap();
+    for kind in ["direction_samples", "level_samples"] {
+        let (a, b) = (samples(&once, kind), samples(&five, kind));
+        assert!(
+            (a - b).abs() <= strokes as i64,
+            "{kind}: {a} once, {b} five times"
+        );
+    }
+    // The same fit, and every copy of an unexplained stroke unexplained with it.
+    let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
+    let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
+    let errors = axis_errors(&truth, &fitted);
+    assert!(median(&errors) <= 1.0, "{errors:?}");
+    let unexplained = |s: &serde_json::Value| s["verdict"]["unexplained_strokes"].as_u64().unwrap();
+    assert_eq!(unexplained(&five) % 5, 0, "{}", five["verdict"]);
+    assert_eq!(five["verdict"]["strokes"].as_u64().unwrap(), 5 * strokes);
+    assert_eq!(five["verdict"]["explained"], true, "{}", five["verdict"]);
+    // Merging nothing, the copies count apart (and every sample of each is taken).
+    let project = r#"{"fit": ["rotation", "scale"], "solver": {"same_vein_px": 0}}"#;
+    std::fs::write(data.join("project.json"), project).unwrap();
+    let apart = fit_quietly(&data, &dir.path().join("apart"));
+    assert_eq!(apart["observations"]["merged_strokes"], 0);
+    assert!(samples(&apart, "direction_samples") > 4 * samples(&once, "direction_samples"));
+}
+
 #[test]
 fn a_set_of_sine_and_stripes_fits_from_the_default_start() {
     // TURNED with its second point striped: the ids blend by their summed weights, and

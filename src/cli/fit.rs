@@ -98,6 +98,14 @@ pub fn fit_and_write(
                     .unwrap_or_default()
             );
         }
+        let o = &s.observations;
+        if o.merged_strokes > 0 {
+            eprintln!(
+                "  {} of the {} strokes trace the same vein as another stroke of their \
+                 photograph: merged into it, each vein counted once (solver.same_vein_px)",
+                o.merged_strokes, o.strokes
+            );
+        }
         eprintln!(
             "wrote {} ({} unobservable parameters, {})",
             output.join("controls.json").display(),

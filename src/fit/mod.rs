@@ -30,6 +30,7 @@ pub mod residuals;
 pub mod sparse;
 pub mod stages;
 pub mod summary;
+pub mod tracings;
 pub mod verdict;
 pub mod weights;
 
@@ -176,7 +177,8 @@ fn outcome(
         verdict,
         stages: state.log.stages,
         observations: ObservationSummary {
-            strokes: observations.strokes.len(),
+            strokes: observations.annotated_strokes(),
+            merged_strokes: observations.annotated_strokes() - observations.strokes.len(),
             direction_samples: observations.directions.len(),
             level_samples: observations.levels.len(),
             colour_samples: state.colour_samples,

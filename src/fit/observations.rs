@@ -19,6 +19,7 @@ use crate::dataset::Dataset;
 use crate::geometry::camera::PosedCamera;
 use crate::observe::{back_project, image_rows};
 
+use super::tracings::{Tracing, tracings};
 use super::weights::{WeightTable, Weighting};
 
 /// One sample on the surface.
@@ -74,6 +75,9 @@ pub struct StrokeSamples {
     pub photo: usize,
     /// Index of the stroke in its photograph's file.
     pub index: usize,
+    /// The other strokes of that file tracing the same vein, merged into this one
+    /// ([`super::tracings`]).
+    pub merged: Vec<usize>,
     /// Range in [`Observations::levels`].
     pub levels: std::ops::Range<usize>,
     /// Range in [`Observations::directions`].
@@ -128,18 +132,18 @@ pub struct SamplingSettings {
 }
 
 impl SamplingSettings {
-    /// The project's sampling for `dataset`: direction samples every
+    /// The project's sampling for `dataset` (its strokes merged where they trace the same
+    /// vein): direction samples every
     /// `solver.sample_spacing_px`, widened for every stroke alike where the strokes' total
     /// length would give more than `solver.max_direction_samples` of them; level samples
     /// at every vertex, or every k-th where the vertices are more than
     /// `solver.max_level_samples`.
     pub fn of_dataset(dataset: &Dataset) -> Self {
         let solver = &dataset.project.solver;
-        let length: f64 = dataset
-            .photos
+        let veins = traced_veins(dataset);
+        let length: f64 = veins
             .iter()
-            .flat_map(|photo| &photo.strokes)
-            .flat_map(|stroke| stroke.windows(2))
+            .flat_map(|(_, vein)| vein.points.windows(2))
             .map(|chord| chord[0].distance(chord[1]))
             .sum();
         let budget = f64::from(solver.max_direction_samples);
@@ -148,12 +152,7 @@ impl SamplingSettings {
         } else {
             solver.sample_spacing_px
         };
-        let lengths: Vec<usize> = dataset
-            .photos
-            .iter()
-            .flat_map(|photo| &photo.strokes)
-            .map(Vec::len)
-            .collect();
+        let lengths: Vec<usize> = veins.iter().map(|(_, vein)| vein.points.len()).collect();
         let level_stride = level_stride(&lengths, solver.max_level_samples as usize);
         Self {
             spacing_px,
@@ -161,6 +160,24 @@ impl SamplingSettings {
             max_view_angle_deg: solver.max_view_angle_deg,
         }
     }
+}
+
+/// Every photograph's veins as its strokes trace them (`solver.same_vein_px`): (photograph
+/// index, vein), photograph by photograph.
+fn traced_veins(dataset: &Dataset) -> Vec<(usize, Tracing)> {
+    let tolerance = dataset.project.solver.same_vein_px;
+    dataset
+        .photos
+        .par_iter()
+        .enumerate()
+        .map(|(p, photo)| {
+            tracings(&photo.strokes, tolerance)
+                .into_iter()
+                .map(|vein| (p, vein))
+                .collect::<Vec<_>>()
+        })
+        .flatten()
+        .collect()
 }
 
 /// The smallest stride at which strokes of `lengths` vertices give at most `budget` level
@@ -310,26 +327,29 @@ fn along(points: &[DVec2], spacing: f64) -> Vec<(DVec2, DVec2)> {
     out
 }
 
+impl StrokeSamples {
+    /// The strokes of the photograph's file these samples stand for: its own and those
+    /// merged into it.
+    pub fn annotated(&self) -> impl Iterator<Item = usize> + '_ {
+        std::iter::once(self.index).chain(self.merged.iter().copied())
+    }
+}
+
 impl Observations {
+    /// The annotated strokes the observations stand for (each merged stroke counted).
+    pub fn annotated_strokes(&self) -> usize {
+        self.strokes.iter().map(|s| 1 + s.merged.len()).sum()
+    }
+
     /// Samples every stroke of `dataset`, with the weights of `weighting`'s control points.
     pub fn new(dataset: &Dataset, weighting: &Weighting, settings: &SamplingSettings) -> Self {
         let min_cosine = settings.max_view_angle_deg.to_radians().cos();
-        // (photo, stroke index, points) for every stroke, in order.
-        let strokes: Vec<(usize, usize, &Vec<DVec2>)> = dataset
-            .photos
-            .iter()
-            .enumerate()
-            .flat_map(|(p, photo)| {
-                photo
-                    .strokes
-                    .iter()
-                    .enumerate()
-                    .map(move |(i, s)| (p, i, s))
-            })
-            .collect();
+        // (photo, vein) for every vein the strokes trace, in order.
+        let strokes = traced_veins(dataset);
         let per_stroke: Vec<(Vec<Outcome>, Vec<Outcome>)> = strokes
             .par_iter()
-            .map(|&(p, _, points)| {
+            .map(|(p, vein)| {
+                let (p, points) = (*p, &vein.points);
                 let camera = &dataset.photos[p].camera;
                 let vertices = points
                     .iter()
@@ -359,7 +379,7 @@ impl Observations {
             spacing_px: settings.spacing_px,
             level_stride: settings.level_stride,
         };
-        for (s, ((photo, index, _), (vertices, directions))) in
+        for (s, ((photo, vein), (vertices, directions))) in
             strokes.iter().zip(per_stroke).enumerate()
         {
             let keep = |outcomes: Vec<Outcome>, dropped: &mut Dropped| -> Vec<Sample> {
@@ -397,7 +417,8 @@ impl Observations {
             out.directions.extend(directions);
             out.strokes.push(StrokeSamples {
                 photo: *photo,
-                index: *index,
+                index: vein.strokes[0],
+                merged: vein.strokes[1..].to_vec(),
                 levels: level_start..out.levels.len(),
                 directions: direction_start..out.directions.len(),
             });
@@ -418,6 +439,7 @@ impl Observations {
             .map(|(i, s)| StrokeSamples {
                 photo: s.photo,
                 index: i,
+                merged: Vec::new(),
                 levels: 0..0,
                 directions: i..i + 1,
             })

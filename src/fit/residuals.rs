@@ -54,8 +54,8 @@ pub fn photo_residuals(
                     Spread::of(&a).median.is_some_and(|m| m > limit)
                         && Spread::of(&d).median.is_none_or(|m| m > level_limit)
                 })
-                .map(|s| s.index)
-                .collect();
+                .flat_map(|s| s.annotated())
+                .collect::<Vec<_>>();
             PhotoResiduals {
                 name: photo.name.clone(),
                 strokes: photo.strokes.len(),

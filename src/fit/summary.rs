@@ -77,6 +77,9 @@ pub struct Unobservable {
 pub struct ObservationSummary {
     /// Strokes read.
     pub strokes: usize,
+    /// Of those, strokes merged into another of their photograph that traces the same vein
+    /// (`solver.same_vein_px`): each vein counts once.
+    pub merged_strokes: usize,
     /// Direction samples used.
     pub direction_samples: usize,
     /// Level samples used.

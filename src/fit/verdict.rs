@@ -135,12 +135,13 @@ pub fn judge(
             .get(photo)
             .is_some_and(|p| p.unexplained_strokes.contains(&index))
     };
-    let strokes = observations.strokes.len();
+    let strokes = observations.annotated_strokes();
     let unexplained = observations
         .strokes
         .iter()
         .filter(|s| unexplained_in(s.photo, s.index))
-        .count();
+        .map(|s| 1 + s.merged.len())
+        .sum::<usize>();
     let vertex_limit_px = VERTEX_LIMIT_SCALES * level_scale_px;
     let distances: Vec<f64> = levels.iter().flatten().copied().collect();
     let vertex_distance_px = Spread::of(&distances).median;
@@ -208,7 +209,8 @@ pub fn judge(
                 .strokes
                 .iter()
                 .filter(|s| photos.get(s.photo).is_some_and(|q| q.name == p.name))
-                .count();
+                .map(|s| 1 + s.merged.len())
+                .sum::<usize>();
             let mostly_unexplained = drawn > 0
                 && p.unexplained_strokes.len() as f64 > NAMED_UNEXPLAINED_SHARE * drawn as f64;
             mostly_unexplained || p.level_px.median.is_some_and(|m| m > vertex_limit_px)
@@ -257,9 +259,10 @@ fn disagreeing_points(
         else {
             continue;
         };
-        drawn[dominant] += 1;
+        let count = 1 + s.merged.len();
+        drawn[dominant] += count;
         if unexplained_in(s.photo, s.index) {
-            unexplained[dominant] += 1;
+            unexplained[dominant] += count;
         }
     }
     (0..points)
