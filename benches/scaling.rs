@@ -87,6 +87,7 @@ fn observations(m: usize, positions: &[DVec3], radius: f64) -> Observations {
         dropped: Dropped::default(),
         spacing_px: 4.0,
         level_stride: 1,
+        outside_mask_strokes: Vec::new(),
     }
 }
 

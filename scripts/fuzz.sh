@@ -3,8 +3,8 @@
 #
 #   scripts/fuzz.sh [SECONDS] [TARGET...]      # default 600 s each, every target
 #
-# Targets (fuzz/fuzz_targets/): obj, ply, colmap, labelme, control_set, project,
-# photograph, points. Each starts from the broken files of tests/corpus and, where
+# Targets (fuzz/fuzz_targets/): obj, ply, colmap, colmap_binary, labelme, control_set,
+# project, photograph, points. Each starts from the broken files of tests/corpus and, where
 # ../shared/data/real is present, the real files there. cargo-fuzz needs nightly
 # features; RUSTC_BOOTSTRAP=1 lets the stable toolchain build them. Install it once with
 # `cargo install cargo-fuzz`. A crash, or an input taking over 30 s, is saved under
@@ -15,7 +15,7 @@ seconds=${1:-600}
 shift || true
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-    targets=(obj ply colmap labelme control_set project photograph points)
+    targets=(obj ply colmap colmap_binary labelme control_set project photograph points)
 fi
 real=../shared/data/real
 # seed TARGET MAX_BYTES PATTERN...: copies the files matching PATTERN of at most
@@ -35,6 +35,24 @@ seed() {
 seed obj 262144 'tests/corpus/obj/*' "$real/*/*.obj"
 seed ply 262144 'tests/corpus/ply/*' "$real/*/*.ply"
 seed colmap 65536 'tests/corpus/cameras/*' 'tests/corpus/images/*' "$real/*/sparse/*.txt" "$real/*/sparse/*/*.txt"
+# colmap_binary: cameras.bin's length (u32), cameras.bin, then the first three images of
+# images.bin, from every real binary model.
+mkdir -p fuzz/corpus/colmap_binary
+for model in "$real"/*/sparse/0; do
+    [ -f "$model/cameras.bin" ] && [ -f "$model/images.bin" ] || continue
+    python3 - "$model" "fuzz/corpus/colmap_binary/$(echo "$model" | tr '/' '_')" <<'PY'
+import struct, sys
+model, out = sys.argv[1], sys.argv[2]
+cameras = open(f"{model}/cameras.bin", "rb").read()
+images = open(f"{model}/images.bin", "rb").read()
+at = 8
+for _ in range(min(3, struct.unpack_from("<Q", images)[0])):
+    at = images.index(b"\0", at + 68) + 1
+    at += 8 + 24 * struct.unpack_from("<Q", images, at)[0]
+kept = struct.pack("<Q", min(3, struct.unpack_from("<Q", images)[0])) + images[8:at]
+open(out, "wb").write(struct.pack("<I", len(cameras)) + cameras + kept)
+PY
+done
 seed labelme 65536 'tests/corpus/labelme/*' "$real/labelme_examples/*/*.json" "$real/labelme_examples/*/*/*.json"
 seed control_set 65536 'tests/corpus/controls/*' 'data/examples/*.json' 'data/scenes/*/controls.json'
 seed project 65536 'tests/corpus/project/*' 'data/scenes/*/project.json'

@@ -3,15 +3,18 @@
 //! for synthetic data, the truth.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use glam::DVec2;
 use rayon::prelude::*;
+use serde::Serialize;
 
 use crate::error::{InputError, Result};
 use crate::geometry::bvh::Bvh;
 use crate::geometry::camera::PosedCamera;
 use crate::geometry::mesh::Mesh;
 use crate::io::image::{Photograph, decode_photograph, photograph_size};
+use crate::io::mask::RasterMask;
 use crate::io::{colmap, labelme, read_mesh};
 use crate::project::Project;
 use crate::render::scene::find_mesh;
@@ -30,8 +33,14 @@ pub struct Photo {
     pub annotation_path: Option<PathBuf>,
     /// Vein strokes, pixels.
     pub strokes: Vec<Vec<DVec2>>,
+    /// Labels of the lines in its labelme file not read as vein strokes.
+    pub other_line_labels: Vec<String>,
     /// Object-outline polygons, pixels (none: the whole image).
     pub masks: Vec<Vec<DVec2>>,
+    /// The object mask image under `masks/`, if there is one.
+    pub mask_path: Option<PathBuf>,
+    /// Its pixels.
+    pub raster_mask: Option<Arc<RasterMask>>,
 }
 
 impl Photo {
@@ -52,9 +61,17 @@ impl Photo {
         Ok(decode_photograph(&bytes, &self.image_path)?)
     }
 
-    /// Whether `pixel` lies inside the object outline (everywhere when no mask is drawn).
+    /// Whether `pixel` lies on the object as the masks say: inside the mask image, where
+    /// there is one, and inside one of the outline polygons, where any is drawn (everywhere
+    /// when there is neither).
     pub fn in_mask(&self, pixel: DVec2) -> bool {
-        self.masks.is_empty() || self.masks.iter().any(|m| inside_polygon(m, pixel))
+        self.raster_mask.as_ref().is_none_or(|m| m.contains(pixel))
+            && (self.masks.is_empty() || self.masks.iter().any(|m| inside_polygon(m, pixel)))
+    }
+
+    /// Whether the photograph has a mask of either kind.
+    pub fn has_mask(&self) -> bool {
+        self.raster_mask.is_some() || !self.masks.is_empty()
     }
 }
 
@@ -90,7 +107,98 @@ pub struct Dataset {
     pub start: Option<ControlSet>,
     /// `truth.json`, if present (synthetic data).
     pub truth: Option<ControlSet>,
+    /// What the folder holds that no photograph uses.
+    pub left_out: LeftOut,
 }
+
+impl Dataset {
+    /// Vein strokes over all photographs.
+    pub fn strokes(&self) -> usize {
+        self.photos.iter().map(|p| p.strokes.len()).sum()
+    }
+
+    /// What the user is told where no photograph has a vein stroke: what was looked for
+    /// and found; `None` where there are strokes.
+    pub fn no_strokes_found(&self) -> Option<String> {
+        if self.strokes() > 0 {
+            return None;
+        }
+        let files = self
+            .photos
+            .iter()
+            .filter(|p| p.annotation_path.is_some())
+            .count();
+        let mut labels: Vec<&str> = Vec::new();
+        for label in self.photos.iter().flat_map(|p| &p.other_line_labels) {
+            if !labels.contains(&label.as_str()) {
+                labels.push(label);
+            }
+        }
+        let vein = &self.project.vein_label;
+        let found = if files == 0 {
+            "no labelme file under annotations/ belongs to a posed photograph".to_owned()
+        } else if labels.is_empty() {
+            format!(
+                "the {files} labelme files under annotations/ hold no line strip labelled {vein:?}"
+            )
+        } else {
+            format!(
+                "the {files} labelme files under annotations/ hold no line strip labelled \
+                 {vein:?} (project.json → vein_label), only lines labelled {}",
+                labels
+                    .iter()
+                    .map(|l| format!("{l:?}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
+        Some(format!("no vein strokes: {found}"))
+    }
+}
+
+/// Files a dataset holds that the work leaves out, named so the user can tell.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct LeftOut {
+    /// Photographs under `images/` the model does not pose (names relative to `images/`):
+    /// the photogrammetry tool did not register them.
+    pub unposed_photographs: Vec<String>,
+    /// Labelme files under `annotations/` that belong to no posed photograph (relative to
+    /// `annotations/`).
+    pub annotations_without_photograph: Vec<String>,
+    /// Mask images under `masks/` that belong to no posed photograph (relative to
+    /// `masks/`).
+    pub masks_without_photograph: Vec<String>,
+}
+
+/// Files under `root` (recursively) whose extension, lower-cased, is one of `extensions`,
+/// relative to `root`, sorted; none when `root` is not a folder.
+fn files_under(root: &Path, extensions: &[&str]) -> Vec<PathBuf> {
+    fn walk(root: &Path, dir: &Path, extensions: &[&str], out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                walk(root, &path, extensions, out);
+            } else if path
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
+                && let Ok(relative) = path.strip_prefix(root)
+            {
+                out.push(relative.to_path_buf());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(root, root, extensions, &mut out);
+    out.sort();
+    out
+}
+
+/// Extensions of photographs and mask images.
+const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
 /// The labelme file of image `name`: `annotations/<name>` with the extension `.json`, and
 /// the image's path relative to that file's folder.
@@ -115,13 +223,31 @@ fn annotation_file(dir: &Path, name: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// The object mask image of image `name` in `dir`: `masks/<name>` with the extension `.png`,
+/// `.jpg` or `.jpeg` (either case; the name's folders kept), else `masks/<file stem>.png`
+/// and so on.
+fn mask_file(dir: &Path, name: &str) -> Option<PathBuf> {
+    let name = Path::new(name);
+    let mirrored = Path::new("masks").join(name.with_extension(""));
+    let stem = name.file_stem().map(|s| Path::new("masks").join(s));
+    [Some(mirrored), stem]
+        .into_iter()
+        .flatten()
+        .flat_map(|base| {
+            IMAGE_EXTENSIONS
+                .iter()
+                .flat_map(|e| [e.to_string(), e.to_ascii_uppercase()])
+                .map(move |e| dir.join(&base).with_extension(e))
+        })
+        .find(|p| p.is_file())
+}
+
 impl Dataset {
     /// Loads `dir`, checking every annotation file against its camera and decoding every
     /// photograph whole (each is read again where its pixels are needed).
     pub fn load(dir: &Path) -> Result<Self> {
         let project = Project::read_in(dir)?;
-        let model_dir = colmap::find_model_dir(dir)?;
-        let model = colmap::read(&model_dir)?;
+        let (model, model_files) = colmap::read_in(dir)?;
         let mesh = read_mesh(&find_mesh(dir)?)?;
         let bvh = Bvh::new(&mesh);
         let read_set = |name: &str| -> Result<Option<ControlSet>> {
@@ -135,11 +261,12 @@ impl Dataset {
             let Some(camera) = model.posed_camera(image) else {
                 continue;
             };
-            let relative = crate::io::checked_relative(&image.name, "images.txt")?;
+            let relative =
+                crate::io::checked_relative(&image.name, &model_files.images.to_string_lossy())?;
             let image_path = dir.join("images").join(&relative);
             if !image_path.is_file() {
                 return Err(InputError::new(
-                    model_dir.join("images.txt"),
+                    &model_files.images,
                     format!("IMAGE_ID {}", image.id),
                     format!(
                         "expected the photograph {} that NAME names, found no such file",
@@ -149,7 +276,7 @@ impl Dataset {
                 .into());
             }
             let annotation_path = annotation_file(dir, &image.name);
-            let (strokes, masks) = match &annotation_path {
+            let (strokes, masks, other_line_labels) = match &annotation_path {
                 Some(path) => {
                     let a = labelme::read(path, &project.vein_label)?;
                     let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
@@ -160,33 +287,52 @@ impl Dataset {
                             path,
                             "imageWidth, imageHeight",
                             format!(
-                                "expected the {w} × {h} of camera {} in cameras.txt, found {aw} × {ah}",
-                                image.camera_id
+                                "expected the {w} × {h} of camera {} in {}, found {aw} × {ah}",
+                                image.camera_id,
+                                model_files.cameras.display()
                             ),
                         )
                         .into());
                     }
-                    (a.strokes, a.masks)
+                    (a.strokes, a.masks, a.other_line_labels)
                 }
-                None => (Vec::new(), Vec::new()),
+                None => (Vec::new(), Vec::new(), Vec::new()),
             };
             photos.push(Photo {
                 name: image.name.clone(),
+                mask_path: mask_file(dir, &image.name),
                 camera,
                 image_path,
                 annotation_path,
                 strokes,
+                other_line_labels,
                 masks,
+                raster_mask: None,
             });
         }
-        // Every photograph checked whole now, before any work: in order, so the first bad
-        // one is the one named.
-        photos
+        // Every photograph checked whole now, and every mask image read, before any work:
+        // in order, so the first bad one is the one named.
+        let raster_masks = photos
             .par_iter()
-            .map(|photo| photo.read_image().map(drop))
-            .collect::<Vec<Result<()>>>()
+            .map(|photo| {
+                photo.read_image()?;
+                let (w, h) = (
+                    photo.camera.intrinsics.width,
+                    photo.camera.intrinsics.height,
+                );
+                photo
+                    .mask_path
+                    .as_ref()
+                    .map(|path| RasterMask::read(path, w, h).map(Arc::new))
+                    .transpose()
+            })
+            .collect::<Vec<Result<_>>>()
             .into_iter()
-            .collect::<Result<()>>()?;
+            .collect::<Result<Vec<_>>>()?;
+        for (photo, mask) in photos.iter_mut().zip(raster_masks) {
+            photo.raster_mask = mask;
+        }
+        let left_out = left_out(dir, &photos);
         Ok(Self {
             dir: dir.to_path_buf(),
             project,
@@ -195,7 +341,28 @@ impl Dataset {
             photos,
             start,
             truth,
+            left_out,
         })
+    }
+}
+
+/// The photographs, labelme files and mask images in `dir` that none of `photos` uses.
+fn left_out(dir: &Path, photos: &[Photo]) -> LeftOut {
+    let unused = |folder: &str, extensions: &[&str], used: &dyn Fn(&Photo) -> Option<PathBuf>| {
+        let root = dir.join(folder);
+        let used: Vec<PathBuf> = photos.iter().filter_map(used).collect();
+        files_under(&root, extensions)
+            .into_iter()
+            .filter(|f| !used.contains(&root.join(f)))
+            .map(|f| f.to_string_lossy().into_owned())
+            .collect()
+    };
+    LeftOut {
+        unposed_photographs: unused("images", &IMAGE_EXTENSIONS, &|p| Some(p.image_path.clone())),
+        annotations_without_photograph: unused("annotations", &["json"], &|p| {
+            p.annotation_path.clone()
+        }),
+        masks_without_photograph: unused("masks", &IMAGE_EXTENSIONS, &|p| p.mask_path.clone()),
     }
 }
 

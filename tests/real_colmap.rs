@@ -121,3 +121,67 @@ fn real_photographs_decode_whole_and_refuse_to_when_cut_short() {
         );
     }
 }
+
+#[test]
+fn colmaps_binary_model_reads_as_its_own_text_conversion() {
+    let Some(real) = shared_data() else {
+        eprintln!("skipped: ../shared/data/real is not present");
+        return;
+    };
+    // alexander_sfm: the mapper's sparse/0/*.bin, and model_converter's text of them in the
+    // dataset folder itself.
+    let dataset = real.join("alexander_sfm");
+    let binary = colmap::read(&dataset.join("sparse/0")).unwrap();
+    let text = colmap::read(&dataset).unwrap();
+    assert_eq!(binary.cameras, text.cameras);
+    assert_eq!(binary.images.len(), 52);
+    let mut names: Vec<&str> = binary.images.iter().map(|i| i.name.as_str()).collect();
+    names.sort_unstable();
+    let mut text_names: Vec<&str> = text.images.iter().map(|i| i.name.as_str()).collect();
+    text_names.sort_unstable();
+    assert_eq!(names, text_names);
+    for image in &binary.images {
+        // The text holds 17 significant digits: the same doubles to an ulp (COLMAP's
+        // converter renormalises a quaternion or two).
+        let other = text.image(&image.name).unwrap();
+        assert_eq!((image.id, image.camera_id), (other.id, other.camera_id));
+        let values = image.quaternion_wxyz.iter().chain(&image.translation);
+        let others = other.quaternion_wxyz.iter().chain(&other.translation);
+        for (a, b) in values.zip(others) {
+            assert!(
+                (a - b).abs() <= 1e-15 * a.abs().max(1.0),
+                "{}: {a} {b}",
+                image.name
+            );
+        }
+    }
+    assert_eq!(binary.cameras[&1].model, CameraModel::SimpleRadial);
+    assert_eq!(
+        (binary.cameras[&1].width, binary.cameras[&1].height),
+        (1200, 1200)
+    );
+
+    // The binary model alone, where a dataset has only what the mapper wrote, is found
+    // under sparse/0 and read.
+    let alone = tempfile::tempdir().unwrap();
+    let sparse = alone.path().join("sparse/0");
+    std::fs::create_dir_all(&sparse).unwrap();
+    for file in ["cameras.bin", "images.bin"] {
+        std::fs::copy(dataset.join("sparse/0").join(file), sparse.join(file)).unwrap();
+    }
+    let dir = colmap::find_model_dir(alone.path()).unwrap();
+    assert!(dir.ends_with("sparse/0"));
+    assert_eq!(colmap::read(&dir).unwrap(), binary);
+    // Beside a text model that disagrees with it, the binary is named.
+    colmap::write(&binary, &sparse).unwrap();
+    assert_eq!(colmap::read(&sparse).unwrap(), binary);
+    let mut moved = binary.clone();
+    moved.images[3].translation[0] += 0.01;
+    colmap::write(&moved, &sparse).unwrap();
+    let e = colmap::read(&sparse).unwrap_err().to_string();
+    assert!(e.contains("images.txt: image \"DSC05"), "{e}");
+    assert!(
+        e.contains("expected the model images.bin beside it holds"),
+        "{e}"
+    );
+}

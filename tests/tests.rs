@@ -3,6 +3,7 @@
 mod cli;
 mod common;
 mod corpus;
+mod datasets;
 mod fit;
 mod hard_cases;
 mod hard_fits;

@@ -11,6 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::fit::lm::Termination;
+use crate::fit::summary::LeftOutSummary;
 use crate::fit::verdict::Verdict;
 use crate::fit::{FitControl, FitOutcome, FitSummary, fit};
 use crate::io::{create_dir, write_json, write_text};
@@ -56,6 +57,16 @@ pub fn fit_and_write(
             dataset.photos.len(),
             path.display()
         );
+        let files = LeftOutSummary {
+            files: dataset.left_out.clone(),
+            ..LeftOutSummary::default()
+        };
+        for line in files.lines() {
+            eprintln!("  {line}");
+        }
+        if let Some(found) = dataset.no_strokes_found() {
+            eprintln!("  {found}: the veins' geometry comes from the photographs' pixels alone");
+        }
     }
     // Ctrl-C or a termination signal ends the current iteration and writes the best set
     // so far (a second one, if the handler cannot be installed, kills as usual).
@@ -97,6 +108,13 @@ pub fn fit_and_write(
                     .map(|t| format!("  ({t:?})"))
                     .unwrap_or_default()
             );
+        }
+        let strokes = LeftOutSummary {
+            strokes_outside_masks: s.left_out.strokes_outside_masks.clone(),
+            ..LeftOutSummary::default()
+        };
+        for line in strokes.lines() {
+            eprintln!("  {line}");
         }
         let o = &s.observations;
         if o.merged_strokes > 0 {

@@ -42,6 +42,15 @@ pub fn verify_and_write(
     output: &Path,
     quiet: bool,
 ) -> Result<Verification> {
+    if !quiet {
+        let files = crate::fit::summary::LeftOutSummary {
+            files: dataset.left_out.clone(),
+            ..Default::default()
+        };
+        for line in files.lines() {
+            eprintln!("{line}");
+        }
+    }
     create_dir(output)?;
     let rows: u64 = dataset
         .photos
@@ -85,6 +94,28 @@ pub fn verify_and_write(
             o.unexplained_strokes,
             o.strokes
         );
+        if let Some(a) = &o.alignment {
+            eprintln!(
+                "alignment with the masks of {} photographs: IoU median {} (smallest {}), \
+                 outlines {} px apart (median)",
+                a.photographs,
+                show(a.median_iou, 3),
+                show(a.min_iou, 3),
+                show(a.median_boundary_offset_px, 1)
+            );
+            for p in &verification.metrics.photos {
+                if let Some(x) = p.alignment.as_ref().filter(|x| x.disagrees) {
+                    eprintln!(
+                        "  {}: IoU {}, outlines {} px apart: pose, mesh or mask disagree \
+                         (IoU below {})",
+                        p.name,
+                        show(x.iou, 3),
+                        show(x.boundary_offset_px, 1),
+                        a.min_iou_expected
+                    );
+                }
+            }
+        }
         if let Some(t) = &verification.metrics.against_truth {
             eprintln!(
                 "against the truth: median vein-axis error {}°, median scale error {} %",

@@ -113,15 +113,29 @@ impl<'d> FitContext<'d> {
         let set = match &dataset.start {
             Some(s) => s.clone(),
             None => {
-                // Points over the annotated surface, from samples with a throw-away kernel.
+                // Points over the annotated surface, from samples with a throw-away kernel;
+                // with no stroke at all, over the mesh (the photographs alone then speak).
                 let probe = Weighting::new(&[glam::DVec3::ZERO], 2.0, 1.0, 0);
                 let o = Observations::new(dataset, &probe, &sampling);
-                let positions: Vec<glam::DVec3> = o.levels.iter().map(|s| s.position).collect();
+                let mut positions: Vec<glam::DVec3> = o.levels.iter().map(|s| s.position).collect();
+                if dataset.strokes() == 0 {
+                    positions.clone_from(&dataset.mesh.positions);
+                }
                 if positions.is_empty() {
                     return Err(InputError::new(
                         dataset.dir.join("annotations"),
                         "strokes",
-                        "expected vein strokes on the object to place control points over",
+                        format!(
+                            "expected vein strokes on the object to place control points over \
+                             (or controls.json with their positions), found {} strokes none \
+                             of whose vertices is kept: of their samples {} miss the mesh \
+                             (pose or mesh wrong?), {} lie outside the mask, {} see the \
+                             surface more obliquely than solver.max_view_angle_deg",
+                            dataset.strokes(),
+                            o.dropped.missed_mesh,
+                            o.dropped.outside_mask,
+                            o.dropped.grazing
+                        ),
                     )
                     .into());
                 }

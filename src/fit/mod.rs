@@ -37,7 +37,7 @@ pub mod weights;
 use std::time::Instant;
 
 use crate::dataset::Dataset;
-use crate::error::Result;
+use crate::error::{InputError, Result};
 use crate::project::{FitField, Levels};
 
 use lm::Termination;
@@ -46,7 +46,7 @@ use stages::{
     Colours, Crests, Directions, Observability, Periods, PhotographField, PixelRounds,
     RollsAndSigns, Stage, Start, UnseenPhases,
 };
-use summary::{AgainstTruth, NeglectedWeight};
+use summary::{AgainstTruth, LeftOutSummary, NeglectedWeight};
 use verdict::Verdict;
 
 pub use context::FitContext;
@@ -88,7 +88,15 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let fit = &fit;
     let mut state = FitState::new(start);
     let searched = fit.has(FitField::Rotation) && solver.global_start;
-    if searched && fit.planar && solver.photograph_field {
+    let field_start = searched && fit.planar && solver.photograph_field;
+    if let Some(found) = dataset.no_strokes_found()
+        && !field_start
+        && solver.photometric_weight == 0.0
+        && !fit.geometric_fields().is_empty()
+    {
+        return Err(nothing_determines_the_geometry(dataset, &found).into());
+    }
+    if field_start {
         state = PhotographField.run(fit, state)?;
     }
     let mut state = Start.run(fit, state)?;
@@ -141,6 +149,24 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         solver.level_scale_px,
     );
     Ok(outcome(fit, state, against_truth, photos, verdict, clock))
+}
+
+/// The refusal of a fit of the veins' geometry that nothing can determine: no stroke
+/// (`found` says what was looked for), no photographs' field, no pixel stage.
+fn nothing_determines_the_geometry(dataset: &Dataset, found: &str) -> InputError {
+    InputError::new(
+        dataset.dir.join("annotations"),
+        "vein strokes",
+        format!(
+            "expected something that determines the veins' geometry, found {found}, with \
+             solver.photograph_field or solver.global_start off (no start from the \
+             photographs' own field) and solver.photometric_weight 0 (no pixel stage): \
+             draw vein strokes in labelme (a line strip along each vein you can follow, \
+             labelled {:?}), or let the photographs speak (photograph_field and global_start \
+             true, photometric_weight above 0)",
+            dataset.project.vein_label
+        ),
+    )
 }
 
 /// The fitted set and `summary.json` from the state the stages left; `clock` started with
@@ -196,6 +222,7 @@ fn outcome(
                 measured_mean: 0.5 * (d.neglected_measured_mean + l.neglected_measured_mean),
             },
         },
+        left_out: LeftOutSummary::of(fit.dataset, observations),
         unobservable: state.uncertainty.unobservable,
         uncertainty: state.uncertainty.method,
         colour_rms: state.colour_rms,

@@ -118,6 +118,9 @@ pub struct Observations {
     pub spacing_px: f64,
     /// Every this many of a stroke's vertices is a level sample (and its last).
     pub level_stride: usize,
+    /// The strokes every sample of which lies outside their photograph's mask: (photograph
+    /// index, stroke index in its file), each merged stroke named.
+    pub outside_mask_strokes: Vec<(usize, usize)>,
 }
 
 /// How samples are taken.
@@ -378,6 +381,7 @@ impl Observations {
             dropped: Dropped::default(),
             spacing_px: settings.spacing_px,
             level_stride: settings.level_stride,
+            outside_mask_strokes: Vec::new(),
         };
         for (s, ((photo, vein), (vertices, directions))) in
             strokes.iter().zip(per_stroke).enumerate()
@@ -405,6 +409,15 @@ impl Observations {
                     })
                     .collect()
             };
+            let outside =
+                |outcomes: &[Outcome]| outcomes.iter().all(|o| matches!(o, Outcome::OutsideMask));
+            if !(vertices.is_empty() && directions.is_empty())
+                && outside(&vertices)
+                && outside(&directions)
+            {
+                out.outside_mask_strokes
+                    .extend(vein.strokes.iter().map(|&k| (*photo, k)));
+            }
             let mut levels = keep(vertices, &mut out.dropped);
             let directions = keep(directions, &mut out.dropped);
             if levels.len() < 2 {
@@ -460,6 +473,7 @@ impl Observations {
             dropped: Dropped::default(),
             spacing_px,
             level_stride: 1,
+            outside_mask_strokes: Vec::new(),
         }
     }
 
@@ -503,6 +517,7 @@ impl Observations {
             dropped: Dropped::default(),
             spacing_px: self.spacing_px,
             level_stride: self.level_stride,
+            outside_mask_strokes: Vec::new(),
         };
         let (mut direction_rows, mut level_rows) = (Vec::new(), Vec::new());
         for stroke in strokes.iter().map(|&s| &self.strokes[s]) {

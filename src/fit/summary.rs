@@ -8,8 +8,10 @@ use serde::Serialize;
 use crate::project::FitField;
 use crate::tcf::ControlSet;
 
+use crate::dataset::{Dataset, LeftOut};
+
 use super::lm::Termination;
-use super::observations::Dropped;
+use super::observations::{Dropped, Observations};
 use super::verdict::Verdict;
 
 /// The summary.json format version.
@@ -136,6 +138,8 @@ pub struct FitSummary {
     pub stages: Vec<StageSummary>,
     /// Observations.
     pub observations: ObservationSummary,
+    /// What the dataset holds that the fit did not use.
+    pub left_out: LeftOutSummary,
     /// Parameters not determined by the observations.
     pub unobservable: Vec<Unobservable>,
     /// How uncertainties were found: `"covariance"` (the pseudo-inverse of the normal
@@ -151,6 +155,97 @@ pub struct FitSummary {
     pub photos: Vec<PhotoResiduals>,
     /// Total wall time, seconds.
     pub seconds: f64,
+}
+
+/// What a dataset holds that a fit or a verification did not use, named.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LeftOutSummary {
+    /// The files no photograph uses.
+    #[serde(flatten)]
+    pub files: LeftOut,
+    /// The strokes every sample of which lies outside their photograph's mask.
+    pub strokes_outside_masks: Vec<StrokeName>,
+}
+
+/// One stroke: its photograph's `NAME` and its index among the photograph's vein strokes.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct StrokeName {
+    /// The photograph.
+    pub photo: String,
+    /// Index among its vein strokes, in file order from 0.
+    pub stroke: usize,
+}
+
+impl LeftOutSummary {
+    /// What `dataset` and its `observations` leave out.
+    pub fn of(dataset: &Dataset, observations: &Observations) -> Self {
+        Self {
+            files: dataset.left_out.clone(),
+            strokes_outside_masks: observations
+                .outside_mask_strokes
+                .iter()
+                .map(|&(photo, stroke)| StrokeName {
+                    photo: dataset.photos[photo].name.clone(),
+                    stroke,
+                })
+                .collect(),
+        }
+    }
+
+    /// One line per kind of thing left out (none when nothing is), for the terminal.
+    pub fn lines(&self) -> Vec<String> {
+        let list = |names: &[String]| {
+            const SHOWN: usize = 8;
+            let mut shown = names
+                .iter()
+                .take(SHOWN)
+                .cloned()
+                .collect::<Vec<_>>()
+                .join(", ");
+            if names.len() > SHOWN {
+                shown.push_str(&format!(", and {} more", names.len() - SHOWN));
+            }
+            shown
+        };
+        let f = &self.files;
+        let mut out = Vec::new();
+        if !f.unposed_photographs.is_empty() {
+            out.push(format!(
+                "left out {} photographs under images/ the model does not pose (the \
+                 photogrammetry tool did not register them): {}",
+                f.unposed_photographs.len(),
+                list(&f.unposed_photographs)
+            ));
+        }
+        if !f.annotations_without_photograph.is_empty() {
+            out.push(format!(
+                "left out {} labelme files under annotations/ that belong to no posed \
+                 photograph: {}",
+                f.annotations_without_photograph.len(),
+                list(&f.annotations_without_photograph)
+            ));
+        }
+        if !f.masks_without_photograph.is_empty() {
+            out.push(format!(
+                "left out {} mask images under masks/ that belong to no posed photograph: {}",
+                f.masks_without_photograph.len(),
+                list(&f.masks_without_photograph)
+            ));
+        }
+        if !self.strokes_outside_masks.is_empty() {
+            let names: Vec<String> = self
+                .strokes_outside_masks
+                .iter()
+                .map(|s| format!("{} stroke {}", s.photo, s.stroke))
+                .collect();
+            out.push(format!(
+                "left out {} strokes that lie wholly outside their photograph's mask: {}",
+                names.len(),
+                list(&names)
+            ));
+        }
+        out
+    }
 }
 
 /// The geometric parameters' errors against the truth, in units of their Cramér–Rao

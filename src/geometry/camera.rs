@@ -49,6 +49,22 @@ impl CameraModel {
         Self::ALL.into_iter().find(|m| m.name() == name)
     }
 
+    /// COLMAP's number of the model (`MODEL_ID` of its binary model).
+    pub fn colmap_id(self) -> i32 {
+        match self {
+            CameraModel::SimplePinhole => 0,
+            CameraModel::Pinhole => 1,
+            CameraModel::SimpleRadial => 2,
+            CameraModel::Radial => 3,
+            CameraModel::OpenCv => 4,
+        }
+    }
+
+    /// The model COLMAP numbers `id`.
+    pub fn from_colmap_id(id: i32) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.colmap_id() == id)
+    }
+
     /// Number of parameters.
     pub fn parameter_count(self) -> usize {
         match self {

@@ -74,6 +74,9 @@ pub struct Annotations {
     pub strokes: Vec<Vec<DVec2>>,
     /// Object-outline polygons (`mask`).
     pub masks: Vec<Vec<DVec2>>,
+    /// The labels of the lines and line strips not read as vein strokes, each once, in
+    /// file order (a vein label spelt another way shows here).
+    pub other_line_labels: Vec<String>,
 }
 
 /// Reads a labelme file, keeping strokes labelled `vein_label`.
@@ -116,6 +119,11 @@ pub fn parse(text: &str, file: &Path, vein_label: &str) -> Result<Annotations, I
             shape.label == vein_label && matches!(shape.shape_type.as_str(), "line" | "linestrip");
         let is_mask = shape.label == MASK_LABEL && shape.shape_type == "polygon";
         if !(is_stroke || is_mask) {
+            if matches!(shape.shape_type.as_str(), "line" | "linestrip")
+                && !out.other_line_labels.contains(&shape.label)
+            {
+                out.other_line_labels.push(shape.label);
+            }
             continue;
         }
         let needed = if is_stroke { 2 } else { 3 };

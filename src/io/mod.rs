@@ -3,6 +3,7 @@
 pub mod colmap;
 pub mod image;
 pub mod labelme;
+pub mod mask;
 pub mod obj;
 pub mod ply;
 pub mod points;

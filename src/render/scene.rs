@@ -62,7 +62,7 @@ impl Scene {
         let project = Project::read_in(dir)?;
         let controls_path = controls.map_or_else(|| dir.join("controls.json"), Path::to_path_buf);
         let controls = ControlSet::read(&controls_path)?;
-        let model = colmap::read(&colmap::find_model_dir(dir)?)?;
+        let (model, _) = colmap::read_in(dir)?;
         let mesh = read_mesh(&find_mesh(dir)?)?;
         let bvh = Bvh::new(&mesh);
         let tcf = Tcf::new(&controls, project.pattern);

@@ -7,6 +7,7 @@
 //! each vertex's distance from its vein, and the strokes the set does not explain. With
 //! a `truth.json`, the set is compared with the truth point by point.
 
+pub mod alignment;
 pub mod image_metrics;
 pub mod report;
 pub mod svg;
@@ -31,6 +32,7 @@ use crate::render::camera_effects::{self, CameraEffects};
 use crate::render::{Effects, Renderer};
 use crate::tcf::{ControlSet, Tcf};
 
+use alignment::{Alignment, AlignmentOverall};
 use image_metrics::{ColourComparison, ColourMetrics, compare, object_mask};
 use svg::Histogram;
 use truth::TruthComparison;
@@ -97,6 +99,9 @@ pub struct PhotoMetrics {
     pub strokes: usize,
     /// Strokes (indices among the file's vein strokes) the set does not explain.
     pub unexplained_strokes: Vec<usize>,
+    /// The render's object against the photograph's mask, where it has one.
+    #[serde(default)]
+    pub alignment: Option<Alignment>,
     /// Time to render the photograph, seconds.
     pub render_seconds: f64,
 }
@@ -116,6 +121,9 @@ pub struct Overall {
     pub strokes: usize,
     /// Strokes the set does not explain.
     pub unexplained_strokes: usize,
+    /// The renders' objects against the photographs' masks, where any has one.
+    #[serde(default)]
+    pub alignment: Option<AlignmentOverall>,
 }
 
 /// What the fit that made the set reported (from its summary.json).
@@ -188,6 +196,9 @@ pub struct PhotoView {
     pub strokes: Vec<Vec<DVec2>>,
     /// The set's vein direction at points along the strokes: (pixel, unit direction).
     pub fitted_directions: Vec<(DVec2, DVec2)>,
+    /// Where the photograph has a mask: the photograph with the outline of the render's
+    /// object and of its mask, JPEG.
+    pub alignment_jpeg: Option<Vec<u8>>,
 }
 
 /// A finished verification.
@@ -242,6 +253,40 @@ fn shrink(samples: &[u8], width: u32, height: u32, factor: u32) -> (Vec<u8>, u32
         }
     }
     (out, w.max(1), h.max(1))
+}
+
+/// Colour of the render's object outline in the report.
+const RENDER_OUTLINE: [u8; 3] = [0, 229, 255];
+
+/// Colour of the photograph's mask outline in the report.
+const MASK_OUTLINE: [u8; 3] = [255, 40, 200];
+
+/// The photograph (8-bit RGB, `width` × `height`) shrunk by `factor` as the report shows
+/// it, with the outline of the render's object `render` and of the photograph's mask `mask`
+/// drawn over it, one display pixel wide.
+fn outlined(
+    samples: &[u8],
+    width: u32,
+    height: u32,
+    factor: u32,
+    render: &[bool],
+    mask: &[bool],
+) -> Vec<u8> {
+    let (mut out, dw, dh) = shrink(samples, width, height, factor);
+    let (w, h) = (width as usize, height as usize);
+    for (outline, colour) in [
+        (alignment::outline(mask, w, h), MASK_OUTLINE),
+        (alignment::outline(render, w, h), RENDER_OUTLINE),
+    ] {
+        for (i, _) in outline.iter().enumerate().filter(|(_, on)| **on) {
+            let (x, y) = ((i % w) as u32 / factor, (i / w) as u32 / factor);
+            if x < dw && y < dh {
+                let d = 3 * (y * dw + x) as usize;
+                out[d..d + 3].copy_from_slice(&colour);
+            }
+        }
+    }
+    out
 }
 
 /// The fitted parameters of `set` whose uncertainty is `null`.
@@ -344,6 +389,18 @@ pub fn verify(
             photo.in_mask(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
         });
         let (comparison, delta_e) = compare(&image.srgb8, &render, w as usize, h as usize, &mask);
+        let photo_mask: Option<Vec<bool>> = photo.has_mask().then(|| {
+            (0..(w * h) as usize)
+                .into_par_iter()
+                .map(|i| {
+                    let (x, y) = (i % w as usize, i / w as usize);
+                    photo.in_mask(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
+                })
+                .collect()
+        });
+        let alignment = photo_mask
+            .as_ref()
+            .map(|m| alignment::measure(&hit, m, w as usize, h as usize));
 
         let (angles, distances, unexplained, fitted_directions) = match &measured {
             Some(m) => {
@@ -377,6 +434,19 @@ pub fn verify(
             encode_rgb8(Format::Jpeg, DISPLAY_JPEG_QUALITY, dw, dh, &s).map(|b| (b, dw, dh))
         };
         let (photograph_jpeg, display_width, display_height) = jpeg(&image.srgb8)?;
+        let alignment_jpeg = photo_mask
+            .as_ref()
+            .map(|m| {
+                let outlines = outlined(&image.srgb8, w, h, factor, &hit, m);
+                encode_rgb8(
+                    Format::Jpeg,
+                    DISPLAY_JPEG_QUALITY,
+                    display_width,
+                    display_height,
+                    &outlines,
+                )
+            })
+            .transpose()?;
         views.push(PhotoView {
             display_width,
             display_height,
@@ -385,6 +455,7 @@ pub fn verify(
             difference_jpeg: jpeg(&difference)?.0,
             strokes: photo.strokes.clone(),
             fitted_directions,
+            alignment_jpeg,
         });
         photos.push(PhotoMetrics {
             name: photo.name.clone(),
@@ -395,6 +466,7 @@ pub fn verify(
             level_px: Spread::of(&distances),
             strokes: photo.strokes.len(),
             unexplained_strokes: unexplained,
+            alignment,
             render_seconds: seconds,
         });
         // Only the pooled sums are kept: the per-pixel map has been drawn.
@@ -416,6 +488,11 @@ pub fn verify(
         level_px: Spread::of(&all_distances),
         strokes: photos.iter().map(|p| p.strokes).sum(),
         unexplained_strokes: photos.iter().map(|p| p.unexplained_strokes.len()).sum(),
+        alignment: AlignmentOverall::of(
+            photos
+                .iter()
+                .filter_map(|p| p.alignment.as_ref().map(|a| (p.name.as_str(), a))),
+        ),
     };
     let against_truth = dataset
         .truth

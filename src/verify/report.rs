@@ -187,6 +187,20 @@ fn photo_section(s: &mut String, v: &Verification, index: usize, view: &PhotoVie
         m.unexplained_strokes.len(),
         m.render_seconds
     );
+    if let Some(a) = &m.alignment {
+        let _ = write!(
+            s,
+            r#"<p{}>alignment with the photograph's mask: IoU {}, outlines {} px apart (median){}</p>"#,
+            if a.disagrees { r#" class="bad""# } else { "" },
+            number(a.iou, 3),
+            number(a.boundary_offset_px, 1),
+            if a.disagrees {
+                " — pose, mesh or mask disagree"
+            } else {
+                ""
+            }
+        );
+    }
     // The photograph with the strokes and the fitted directions over it, in photograph
     // pixels (the SVG's user units), whatever size the page draws it at.
     let (w, h) = (f64::from(m.width), f64::from(m.height));
@@ -235,6 +249,13 @@ fn photo_section(s: &mut String, v: &Verification, index: usize, view: &PhotoVie
         data_url("image/jpeg", &view.difference_jpeg),
         difference_legend()
     );
+    if let Some(jpeg) = &view.alignment_jpeg {
+        let _ = write!(
+            s,
+            r#"<div class="panels"><figure><img alt="alignment" src="{}"><figcaption>alignment: the outline of the render's object (cyan) and of the photograph's mask (magenta)</figcaption></figure></div>"#,
+            data_url("image/jpeg", jpeg)
+        );
+    }
     let _ = write!(
         s,
         r#"<div class="plots">{}</div>"#,
@@ -395,6 +416,24 @@ pub fn html(v: &Verification) -> String {
             if f.converged { "good" } else { "bad" },
         );
     }
+    if let Some(a) = &o.alignment {
+        card(
+            &mut s,
+            &number(a.median_iou, 3),
+            &format!(
+                "median IoU of the renders' objects with the {} photographs' masks \
+                 (smallest {}; outlines {} px apart, median)",
+                a.photographs,
+                number(a.min_iou, 3),
+                number(a.median_boundary_offset_px, 1)
+            ),
+            if a.disagreeing.is_empty() {
+                "good"
+            } else {
+                "bad"
+            },
+        );
+    }
     if let Some(t) = &m.against_truth {
         card(
             &mut s,
@@ -413,6 +452,15 @@ pub fn html(v: &Verification) -> String {
         );
     }
     s.push_str("</div>");
+    if let Some(a) = o.alignment.as_ref().filter(|a| !a.disagreeing.is_empty()) {
+        let names: Vec<String> = a.disagreeing.iter().map(|n| escape(n)).collect();
+        let _ = write!(
+            s,
+            r#"<p class="verdict bad">Pose, mesh or mask disagree (IoU below {}) on: {}. Check these photographs' poses, the mesh's frame and units, and their masks before reading their colours.</p>"#,
+            a.min_iou_expected,
+            names.join(", ")
+        );
+    }
     let _ = write!(
         s,
         r#"<div class="plots">{}</div>"#,
