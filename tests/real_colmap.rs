@@ -4,8 +4,11 @@
 use std::collections::HashMap;
 
 use glam::{DVec2, DVec3};
+use std::path::Path;
 use tcf::geometry::camera::CameraModel;
+
 use tcf::io::colmap;
+use tcf::verify::alignment;
 
 use crate::common::shared_data;
 
@@ -184,4 +187,61 @@ fn colmaps_binary_model_reads_as_its_own_text_conversion() {
         e.contains("expected the model images.bin beside it holds"),
         "{e}"
     );
+}
+
+#[test]
+fn alexanders_renders_line_up_with_its_masks_but_for_the_one_shifted_off_the_stone() {
+    let Some(real) = shared_data() else {
+        eprintln!("skipped: ../shared/data/real is not present");
+        return;
+    };
+    // The dataset as it is on disk: text and binary model, raster masks, five photographs
+    // COLMAP did not register, no annotations.
+    let dataset = tcf::dataset::Dataset::load(&real.join("alexander_sfm")).unwrap();
+    assert_eq!(dataset.photos.len(), 52);
+    assert_eq!(
+        dataset.left_out.unposed_photographs,
+        [
+            "DSC05096.JPG",
+            "DSC05097.JPG",
+            "DSC05102.JPG",
+            "DSC05103.JPG",
+            "DSC05104.JPG"
+        ]
+    );
+    assert_eq!(dataset.left_out.masks_without_photograph.len(), 5);
+    assert!(dataset.photos.iter().all(|p| p.raster_mask.is_some()));
+    let set = tcf::tcf::ControlSet::from_json(
+        r#"{"version": 1, "control_points": [{"position": [0, 0, 0], "texture": "sine"}]}"#,
+        Path::new("set"),
+    )
+    .unwrap();
+    let tcf = tcf::tcf::Tcf::new(&set, dataset.project.pattern);
+    let effects = tcf::render::Effects::from_photos(&dataset.project.photos);
+    let renderer = tcf::render::Renderer::new(&dataset.mesh, &dataset.bvh, &tcf, &effects);
+    let measured: Vec<(String, alignment::Alignment)> = dataset
+        .photos
+        .iter()
+        .map(|photo| {
+            let hit = renderer.coverage(&photo.camera);
+            let mask = alignment::photo_mask(photo).unwrap();
+            let (w, h) = (
+                photo.camera.intrinsics.width,
+                photo.camera.intrinsics.height,
+            );
+            let a = alignment::measure(&hit, &mask, w as usize, h as usize);
+            (photo.name.clone(), a)
+        })
+        .collect();
+    let overall =
+        alignment::AlignmentOverall::of(measured.iter().map(|(n, a)| (n.as_str(), a))).unwrap();
+    // SOURCE.md: median 0.90, 0.79–0.97 but for DSC05138 (its upstream mask off the stone).
+    assert!(overall.median_iou.unwrap() >= 0.85, "{overall:?}");
+    assert_eq!(overall.disagreeing, ["DSC05138.JPG"]);
+    let worst_kept = measured
+        .iter()
+        .filter(|(n, _)| n != "DSC05138.JPG")
+        .filter_map(|(_, a)| a.iou)
+        .fold(1.0, f64::min);
+    assert!(worst_kept > 0.75, "{worst_kept}");
 }

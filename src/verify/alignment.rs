@@ -5,9 +5,11 @@
 //! pose, a mesh in other units or frame, or a mask of another photograph shows here before
 //! any texture is judged.
 
+use glam::DVec2;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::dataset::Photo;
 use crate::fit::Spread;
 
 /// Below this intersection over union the render's object and the photograph's mask
@@ -75,6 +77,20 @@ impl AlignmentOverall {
                 .collect(),
         })
     }
+}
+
+/// The photograph's mask at every pixel centre, row-major (`None` where it has none).
+pub fn photo_mask(photo: &Photo) -> Option<Vec<bool>> {
+    let (w, h) = (
+        photo.camera.intrinsics.width as usize,
+        photo.camera.intrinsics.height as usize,
+    );
+    photo.has_mask().then(|| {
+        (0..w * h)
+            .into_par_iter()
+            .map(|i| photo.in_mask(DVec2::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5)))
+            .collect()
+    })
 }
 
 /// The alignment of the render's object mask `render` with the photograph's mask `mask`,

@@ -389,15 +389,7 @@ pub fn verify(
             photo.in_mask(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
         });
         let (comparison, delta_e) = compare(&image.srgb8, &render, w as usize, h as usize, &mask);
-        let photo_mask: Option<Vec<bool>> = photo.has_mask().then(|| {
-            (0..(w * h) as usize)
-                .into_par_iter()
-                .map(|i| {
-                    let (x, y) = (i % w as usize, i / w as usize);
-                    photo.in_mask(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
-                })
-                .collect()
-        });
+        let photo_mask = alignment::photo_mask(photo);
         let alignment = photo_mask
             .as_ref()
             .map(|m| alignment::measure(&hit, m, w as usize, h as usize));
