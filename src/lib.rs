@@ -48,6 +48,7 @@ pub mod cli;
 pub mod colour;
 pub mod dataset;
 pub mod error;
+pub mod export;
 pub mod fit;
 pub mod geometry;
 pub mod io;

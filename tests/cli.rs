@@ -265,6 +265,129 @@ fn an_output_that_cannot_be_a_folder_is_refused_before_any_work() {
 }
 
 #[test]
+fn export_writes_the_texture_on_the_mesh_as_glb_and_ply() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let dataset = examples().join("drum-marble");
+    let controls = dataset.join("truth.json");
+    let o = run(
+        &[
+            "export",
+            "--controls",
+            controls.to_str().unwrap(),
+            dataset.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let glb = std::fs::read(out.join("textured.glb")).unwrap();
+    assert_eq!(&glb[..4], b"glTF");
+    assert_eq!(
+        u32::from_le_bytes(glb[8..12].try_into().unwrap()) as usize,
+        glb.len()
+    );
+    // The PLY is the dataset's mesh, and its colours the set's at the vertices.
+    let ply = out.join("textured.ply");
+    let mesh = tcf::io::read_mesh(&tcf::render::scene::find_mesh(&dataset).unwrap()).unwrap();
+    let back = tcf::io::read_mesh(&ply).unwrap();
+    assert_eq!(back.triangles, mesh.triangles);
+    assert_eq!(back.positions.len(), mesh.positions.len());
+    let bytes = std::fs::read(&ply).unwrap();
+    let body = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
+    let rows: String = mesh
+        .positions
+        .iter()
+        .take(50)
+        .map(|p| format!("{},{},{}\n", p.x, p.y, p.z))
+        .collect();
+    let evaluated = eval_stdin(&controls, &[], &rows);
+    assert!(evaluated.status.success());
+    let printed = String::from_utf8_lossy(&evaluated.stdout).into_owned();
+    let values = printed.lines().filter(|l| !l.starts_with('x'));
+    for (k, line) in values.enumerate() {
+        let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        let stored = &bytes[body + 27 * k + 24..body + 27 * k + 27];
+        for c in 0..3 {
+            let expected = (f[4 + c] * 255.0).round() as i32;
+            assert!(
+                (i32::from(stored[c]) - expected).abs() <= 1,
+                "vertex {k}: {stored:?} {line}"
+            );
+        }
+    }
+    // A baked texture: an embedded PNG and texture coordinates.
+    let baked = dir.path().join("baked");
+    let args = |size: &str, out: &Path| {
+        run(
+            &[
+                "export",
+                "--controls",
+                controls.to_str().unwrap(),
+                dataset.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--texture-size",
+                size,
+            ],
+            None,
+        )
+    };
+    let o = args("512", &baked);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let glb = std::fs::read(baked.join("textured.glb")).unwrap();
+    let json_length = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length]).unwrap();
+    assert_eq!(document["images"][0]["mimeType"], "image/png");
+    assert_eq!(
+        document["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"],
+        2
+    );
+    // Sizes that cannot hold the mesh's triangles, or none: refused before anything is
+    // written, the smallest that serves named.
+    for (size, expected) in [
+        ("0", "expected 1 to 8192 texels"),
+        ("64", "at least 264 texels"),
+    ] {
+        let out = dir.path().join(format!("size{size}"));
+        let o = args(size, &out);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{stderr}");
+        assert!(
+            stderr.contains("--texture-size") && stderr.contains(expected),
+            "{stderr}"
+        );
+        assert!(!out.exists());
+    }
+    // Bad input: the control set named, nothing written.
+    let bad = write(
+        dir.path(),
+        "bad.json",
+        "{\"version\": 1, \"control_points\": 3}",
+    );
+    let none = dir.path().join("none");
+    let o = run(
+        &[
+            "export",
+            "--controls",
+            bad.to_str().unwrap(),
+            dataset.to_str().unwrap(),
+            "-o",
+            none.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bad.json"));
+    assert!(!none.exists());
+}
+
+#[test]
 fn a_killed_run_s_temporary_files_are_removed_by_the_next() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");

@@ -143,6 +143,7 @@ fn run_writes_a_report_whose_figures_are_in_the_metrics_and_whose_data_is_embedd
         "summary.json",
         "metrics.json",
         "report.html",
+        "textured.glb",
     ] {
         assert!(out.join(file).is_file(), "{file}");
     }

@@ -13,7 +13,7 @@ use crate::error::{Error, Result};
 use crate::fit::lm::Termination;
 use crate::fit::summary::LeftOutSummary;
 use crate::fit::verdict::Verdict;
-use crate::fit::{FitControl, FitOutcome, FitSummary, fit};
+use crate::fit::{FitControl, FitOutcome, FitSummary, StageSummary, fit};
 use crate::io::{create_dir, write_json, write_text};
 
 /// Arguments of `tcf fit`.
@@ -34,6 +34,29 @@ pub struct FitArgs {
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// One stage as the terminal shows it: an iterative stage with its iterations, its cost
+/// from start to end and why it stopped; a stage solved in closed form with what it
+/// solved and the cost it left; a measurement or a search with what it worked on.
+fn stage_line(stage: &StageSummary) -> String {
+    let head = format!("{:<11} {:>4} parameters", stage.name, stage.parameters);
+    let what = match stage.termination {
+        Some(t) => format!(
+            "{:>4} iterations  cost {:.4e} -> {:.4e}  ({t:?})",
+            stage.iterations, stage.start_cost, stage.end_cost
+        ),
+        None if stage.parameters > 0 && stage.end_cost > 0.0 => format!(
+            "solved in closed form over {} residuals, cost {:.4e}",
+            stage.residuals, stage.end_cost
+        ),
+        None if stage.parameters > 0 => format!(
+            "found in {} steps over {} residuals",
+            stage.iterations, stage.residuals
+        ),
+        None => format!("measured over {} samples", stage.residuals),
+    };
+    format!("{head}  {what}  {:.2} s", stage.seconds)
 }
 
 /// Writes the fitted set and the summary, each whole or not at all.
@@ -95,19 +118,7 @@ pub fn fit_and_write(
     let s = &outcome.summary;
     if !quiet {
         for stage in &s.stages {
-            eprintln!(
-                "  {:<11} {:>4} parameters {:>4} iterations  cost {:.4e} -> {:.4e}  {:.2} s{}",
-                stage.name,
-                stage.parameters,
-                stage.iterations,
-                stage.start_cost,
-                stage.end_cost,
-                stage.seconds,
-                stage
-                    .termination
-                    .map(|t| format!("  ({t:?})"))
-                    .unwrap_or_default()
-            );
+            eprintln!("  {}", stage_line(stage));
         }
         let strokes = LeftOutSummary {
             strokes_outside_masks: s.left_out.strokes_outside_masks.clone(),
@@ -197,5 +208,46 @@ pub fn run(args: &FitArgs) -> Result<()> {
     match strict_failure(&outcome.summary) {
         Some(failure) if args.strict => Err(failure),
         _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn closed_form_stages_and_measurements_read_as_what_they_did() {
+        let iterative = StageSummary {
+            termination: Some(Termination::CostTolerance),
+            iterations: 6,
+            start_cost: 10.0,
+            end_cost: 2.0,
+            ..StageSummary::without_iterations("crests", 16, 900, 0.5)
+        };
+        let line = stage_line(&iterative);
+        assert!(
+            line.contains("6 iterations  cost 1.0000e1 -> 2.0000e0  (CostTolerance)"),
+            "{line}"
+        );
+        let colours = StageSummary {
+            end_cost: 4867.0,
+            iterations: 4,
+            ..StageSummary::without_iterations("colours", 24, 1200, 0.1)
+        };
+        let line = stage_line(&colours);
+        assert!(
+            line.contains("solved in closed form over 1200 residuals, cost 4.8670e3"),
+            "{line}"
+        );
+        assert!(!line.contains("0.0000e0"), "{line}");
+        let start = StageSummary::without_iterations("start", 0, 300, 0.4);
+        let line = stage_line(&start);
+        assert!(line.contains("measured over 300 samples"), "{line}");
+        assert!(!line.contains("iterations"), "{line}");
+        let search = StageSummary {
+            iterations: 5,
+            ..StageSummary::without_iterations("rolls", 4, 633, 0.2)
+        };
+        assert!(stage_line(&search).contains("found in 5 steps over 633 residuals"));
     }
 }

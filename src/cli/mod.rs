@@ -3,6 +3,7 @@
 
 mod bench_fit;
 mod eval;
+mod export;
 mod fit;
 mod render;
 mod run;
@@ -91,6 +92,14 @@ pub enum Command {
     /// `tcf verify DATASET --controls DIR/controls.json -o DIR`. Open DIR/report.html in
     /// a browser to see the result.
     Run(run::RunArgs),
+    /// Write the mesh with a control set's texture for other tools: DIR/textured.glb
+    /// (glTF 2.0 binary) and DIR/textured.ply.
+    ///
+    /// The colour of the TCF at every vertex of the mesh as given, in the mesh's own frame
+    /// and units: glTF's COLOR_0 (linear RGB) for Blender, three.js or any browser viewer,
+    /// and a binary PLY with 8-bit sRGB vertex colours for MeshLab. The colour's detail is
+    /// the mesh's vertex spacing.
+    Export(export::ExportArgs),
     /// Time tcf's solver on a fixed problem and export it for another solver (benchmark).
     #[command(hide = true)]
     BenchFit(bench_fit::BenchFitArgs),
@@ -179,6 +188,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Fit(args) => fit::run(&args),
         Command::Verify(args) => verify::run(&args),
         Command::Run(args) => run::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::BenchFit(args) => bench_fit::run(&args),
     }
 }

@@ -15,7 +15,8 @@ pub struct RunArgs {
     /// annotations/, and optionally controls.json (the start) and project.json.
     #[arg(value_name = "DATASET")]
     pub dataset: PathBuf,
-    /// Output folder: controls.json, summary.json, report.html, metrics.json, renders/.
+    /// Output folder: controls.json, summary.json, report.html, metrics.json, renders/,
+    /// textured.glb.
     #[arg(short, long, value_name = "DIR")]
     pub output: PathBuf,
     /// Exit with status 1 when the fit stops without converging or does not explain its
@@ -48,6 +49,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
         &args.output,
         args.quiet,
     )?;
+    let tcf = crate::tcf::Tcf::new(&outcome.controls, dataset.project.pattern);
+    super::export::export_to(&dataset.mesh, &tcf, None, &args.output, false)?;
+    if !args.quiet {
+        eprintln!(
+            "wrote {} (the fitted texture on the mesh, glTF)",
+            args.output.join(super::export::GLB).display()
+        );
+    }
     match super::fit::strict_failure(s) {
         Some(failure) if args.strict => Err(failure),
         _ => Ok(()),
