@@ -157,7 +157,7 @@ impl Dataset {
 }
 
 /// Files a dataset holds that the work leaves out, named so the user can tell.
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct LeftOut {
     /// Photographs under `images/` the model does not pose (names relative to `images/`):
     /// the photogrammetry tool did not register them.

@@ -129,6 +129,34 @@ fn mask_images_keep_out_what_they_leave_out() {
         colours(&s),
         colours(&whole)
     );
+    // The verification names them too, and measures the renders against the masks, none
+    // of which is the sphere's outline (half an image, nothing): every one disagrees.
+    let verified = dir.path().join("verified");
+    let o = Command::new(TCF)
+        .arg("verify")
+        .arg(&data)
+        .arg("--controls")
+        .arg(out.join("controls.json"))
+        .arg("-o")
+        .arg(&verified)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(verified.join("metrics.json")).unwrap())
+            .unwrap();
+    let named_again = metrics["left_out"]["strokes_outside_masks"]
+        .as_array()
+        .unwrap();
+    assert_eq!(named_again.len(), named.len(), "{}", metrics["left_out"]);
+    let alignment = &metrics["overall"]["alignment"];
+    assert_eq!(alignment["photographs"], 3);
+    assert_eq!(
+        alignment["disagreeing"],
+        serde_json::json!(["view0.png", "view1.png", "view2.png"])
+    );
+    assert_eq!(metrics["photos"][1]["alignment"]["iou"], 0.0);
     // A mask of another size than its photograph: bad input, named, nothing written.
     write_masks(&data, 320, 239, |_, _, _| true);
     let out = dir.path().join("wrong");
@@ -218,4 +246,57 @@ fn without_strokes_the_fit_says_so_and_refuses_what_nothing_determines() {
     let stage = stderr.lines().position(|l| l.contains("parameters"));
     assert!(first.is_some() && first < stage, "{stderr}");
     assert_eq!(summary(&out)["observations"]["strokes"], 0);
+}
+
+#[test]
+fn masks_of_the_mesh_itself_line_up_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dataset(dir.path());
+    // The scene's own object masks, from tcf render: the verification's renders meet them
+    // pixel for pixel.
+    let renders = dir.path().join("renders");
+    let o = Command::new(TCF)
+        .arg("render")
+        .arg(dir.path())
+        .args(["--aux", "mask", "-o"])
+        .arg(&renders)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::create_dir(data.join("masks")).unwrap();
+    for stem in ["view0", "view1", "view2"] {
+        std::fs::copy(
+            renders.join(format!("{stem}.mask.png")),
+            data.join("masks").join(format!("{stem}.png")),
+        )
+        .unwrap();
+    }
+    let out = dir.path().join("verified");
+    let o = Command::new(TCF)
+        .arg("verify")
+        .arg(&data)
+        .arg("--controls")
+        .arg(data.join("truth.json"))
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("alignment with the masks of 3 photographs: IoU median 1.000"),
+        "{stderr}"
+    );
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    for photo in metrics["photos"].as_array().unwrap() {
+        assert_eq!(photo["alignment"]["iou"], 1.0, "{photo}");
+        assert_eq!(photo["alignment"]["boundary_offset_px"], 0.0);
+    }
+    assert_eq!(
+        metrics["overall"]["alignment"]["disagreeing"],
+        serde_json::json!([])
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("alt=\"alignment\""));
 }

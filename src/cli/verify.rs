@@ -94,6 +94,13 @@ pub fn verify_and_write(
             o.unexplained_strokes,
             o.strokes
         );
+        let strokes = crate::fit::summary::LeftOutSummary {
+            strokes_outside_masks: verification.metrics.left_out.strokes_outside_masks.clone(),
+            ..Default::default()
+        };
+        for line in strokes.lines() {
+            eprintln!("{line}");
+        }
         if let Some(a) = &o.alignment {
             eprintln!(
                 "alignment with the masks of {} photographs: IoU median {} (smallest {}), \

@@ -222,7 +222,7 @@ fn outcome(
                 measured_mean: 0.5 * (d.neglected_measured_mean + l.neglected_measured_mean),
             },
         },
-        left_out: LeftOutSummary::of(fit.dataset, observations),
+        left_out: LeftOutSummary::of(fit.dataset, Some(observations)),
         unobservable: state.uncertainty.unobservable,
         uncertainty: state.uncertainty.method,
         colour_rms: state.colour_rms,

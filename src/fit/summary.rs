@@ -158,7 +158,7 @@ pub struct FitSummary {
 }
 
 /// What a dataset holds that a fit or a verification did not use, named.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct LeftOutSummary {
     /// The files no photograph uses.
     #[serde(flatten)]
@@ -168,7 +168,7 @@ pub struct LeftOutSummary {
 }
 
 /// One stroke: its photograph's `NAME` and its index among the photograph's vein strokes.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct StrokeName {
     /// The photograph.
     pub photo: String,
@@ -177,12 +177,13 @@ pub struct StrokeName {
 }
 
 impl LeftOutSummary {
-    /// What `dataset` and its `observations` leave out.
-    pub fn of(dataset: &Dataset, observations: &Observations) -> Self {
+    /// What `dataset` and its `observations` (if measured) leave out.
+    pub fn of(dataset: &Dataset, observations: Option<&Observations>) -> Self {
         Self {
             files: dataset.left_out.clone(),
             strokes_outside_masks: observations
-                .outside_mask_strokes
+                .map(|o| o.outside_mask_strokes.as_slice())
+                .unwrap_or_default()
                 .iter()
                 .map(|&(photo, stroke)| StrokeName {
                     photo: dataset.photos[photo].name.clone(),

@@ -24,6 +24,7 @@ use crate::colour::linear_to_srgb8;
 use crate::dataset::Dataset;
 use crate::error::Result;
 use crate::fit::lm::Termination;
+use crate::fit::summary::LeftOutSummary;
 use crate::fit::verdict::Verdict;
 use crate::fit::{Spread, StageSummary, Unobservable, measure_strokes};
 use crate::io::image::{Format, encode_rgb8, write_rgb8_png};
@@ -173,6 +174,9 @@ pub struct Metrics {
     pub unobservable: Vec<Unobservable>,
     /// Against the dataset's truth.json, where it has one with as many points.
     pub against_truth: Option<TruthComparison>,
+    /// What the dataset holds that the verification did not use.
+    #[serde(default)]
+    pub left_out: LeftOutSummary,
     /// The fit that made the set, where its summary is known.
     pub fit: Option<FitRecord>,
     /// Wall times.
@@ -499,6 +503,7 @@ pub fn verify(
         unobservable: unobservable_of(set),
         control_set: set.clone(),
         against_truth,
+        left_out: LeftOutSummary::of(dataset, measured.as_ref().map(|m| &m.observations)),
         fit,
         timings: Timings {
             render_seconds,
