@@ -117,6 +117,99 @@ impl Atlas {
     }
 }
 
+/// Passes of the gutter grown around the texels a mesh's own UV layout covers, so that
+/// linear filtering at a chart's edge reads its own colours.
+const UV_GUTTER_PASSES: usize = 4;
+
+impl Atlas {
+    /// Bakes `tcf`'s colour into a `size` × `size` image over the mesh's own texture
+    /// coordinates (`None` where it has none): every texel whose centre lies in a
+    /// triangle's UV image holds the colour at the surface point it maps to (where charts
+    /// overlap, the later triangle's), and a gutter of [`UV_GUTTER_PASSES`] texels around
+    /// them copies their nearest colour. Texels of no triangle are left black.
+    pub fn bake_uv(mesh: &Mesh, tcf: &Tcf, size: u32) -> Option<Self> {
+        let coordinates = mesh.texture_coordinates.as_ref()?;
+        let n = size as usize;
+        // OBJ's (u, v), v up, to glTF's, v down.
+        let flip = |k: u32| {
+            let uv = coordinates.uvs[k as usize];
+            glam::DVec2::new(uv.x, 1.0 - uv.y)
+        };
+        let uvs: Vec<[[f32; 2]; 3]> = coordinates
+            .triangles
+            .iter()
+            .map(|t| t.map(|k| flip(k).as_vec2().to_array()))
+            .collect();
+        // Per texel, the triangle and barycentric coordinates whose surface point it shows.
+        let mut owner: Vec<Option<(u32, f64, f64)>> = vec![None; n * n];
+        for (t, corners) in coordinates.triangles.iter().enumerate() {
+            let [a, b, c] = corners.map(|k| flip(k) * f64::from(size));
+            let (e1, e2) = (b - a, c - a);
+            let det = e1.x * e2.y - e1.y * e2.x;
+            if det.is_nan() || det.abs() <= 1e-12 {
+                continue;
+            }
+            let lo = a.min(b).min(c).floor().max(glam::DVec2::ZERO);
+            let hi = a
+                .max(b)
+                .max(c)
+                .ceil()
+                .min(glam::DVec2::splat(f64::from(size)));
+            for y in lo.y as usize..hi.y as usize {
+                for x in lo.x as usize..hi.x as usize {
+                    let d = glam::DVec2::new(x as f64 + 0.5, y as f64 + 0.5) - a;
+                    let s = (d.x * e2.y - d.y * e2.x) / det;
+                    let r = (e1.x * d.y - e1.y * d.x) / det;
+                    if s >= -1e-9 && r >= -1e-9 && s + r <= 1.0 + 1e-9 {
+                        owner[y * n + x] = Some((t as u32, s, r));
+                    }
+                }
+            }
+        }
+        let mut colours: Vec<Option<[u8; 3]>> = owner
+            .par_iter()
+            .map_init(Scratch::default, |scratch, o| {
+                o.map(|(t, s, r)| {
+                    let [a, b, c] = mesh.triangles[t as usize].map(|i| mesh.positions[i as usize]);
+                    let p = a + (b - a) * s + (c - a) * r;
+                    tcf.evaluate(p, scratch).colour.map(|v| {
+                        linear_to_srgb8(if v.is_finite() {
+                            v.clamp(0.0, 1.0)
+                        } else {
+                            0.0
+                        })
+                    })
+                })
+            })
+            .collect();
+        for _ in 0..UV_GUTTER_PASSES {
+            let grown: Vec<Option<[u8; 3]>> = (0..n * n)
+                .into_par_iter()
+                .map(|i| {
+                    colours[i].or_else(|| {
+                        let (x, y) = (i % n, i / n);
+                        [
+                            (x.wrapping_sub(1), y),
+                            (x + 1, y),
+                            (x, y.wrapping_sub(1)),
+                            (x, y + 1),
+                        ]
+                        .into_iter()
+                        .filter(|&(x, y)| x < n && y < n)
+                        .find_map(|(x, y)| colours[y * n + x])
+                    })
+                })
+                .collect();
+            colours = grown;
+        }
+        let srgb8 = colours
+            .into_iter()
+            .flat_map(|c| c.unwrap_or([0, 0, 0]))
+            .collect();
+        Some(Self { size, srgb8, uvs })
+    }
+}
+
 /// A mesh with a colour at every vertex.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ColouredMesh {
@@ -453,6 +546,41 @@ mod tests {
         let view = &document["bufferViews"][3];
         let offset = 20 + json_length + 8 + view["byteOffset"].as_u64().unwrap() as usize;
         assert_eq!(&glb[offset..offset + 4], b"\x89PNG");
+    }
+
+    #[test]
+    fn a_mesh_s_own_uvs_are_baked_where_they_point() {
+        // A square of two triangles over the whole UV square, read from OBJ.
+        let obj = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n\
+                   f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n";
+        let mesh = crate::io::obj::parse(obj.as_bytes(), std::path::Path::new("m.obj")).unwrap();
+        assert!(mesh.texture_coordinates.is_some());
+        let set = ControlSet::from_json(
+            r#"{"version": 1, "control_points": [{"position": [0, 0, 0], "texture": "sine",
+                "rotation": [0, 0, 0], "scale": [0.25, 1, 1],
+                "colour1": [0.9, 0.8, 0.7], "colour2": [0.1, 0.2, 0.3]}]}"#,
+            std::path::Path::new("set"),
+        )
+        .unwrap();
+        let tcf = Tcf::new(&set, crate::texture::PatternParams::default());
+        let atlas = Atlas::bake_uv(&mesh, &tcf, 32).unwrap();
+        let mut scratch = Scratch::default();
+        // Texel (x, y) shows the surface point (u, 1 − v) of its centre: here (x, 1 − y).
+        for (x, y) in [(0usize, 0usize), (5, 20), (31, 31), (16, 3)] {
+            let p = DVec3::new((x as f64 + 0.5) / 32.0, 1.0 - (y as f64 + 0.5) / 32.0, 0.0);
+            let expected = tcf.evaluate(p, &mut scratch).colour.map(linear_to_srgb8);
+            assert_eq!(
+                atlas.srgb8[3 * (y * 32 + x)..3 * (y * 32 + x) + 3],
+                expected,
+                "{x} {y}"
+            );
+        }
+        assert_eq!(atlas.uvs[0], [[0.0, 1.0], [1.0, 1.0], [1.0, 0.0]]);
+        // No coordinates, no bake; some corners without: none kept.
+        let bare = "v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nf 1/1 2 3\n";
+        let mesh = crate::io::obj::parse(bare.as_bytes(), std::path::Path::new("m.obj")).unwrap();
+        assert!(mesh.texture_coordinates.is_none());
+        assert!(Atlas::bake_uv(&mesh, &tcf, 32).is_none());
     }
 
     #[test]

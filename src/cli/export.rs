@@ -21,6 +21,10 @@ pub const PLY: &str = "textured.ply";
 /// The largest baked texture, texels a side (glTF viewers on phones stop at 8 192).
 pub const MAX_TEXTURE_SIZE: u32 = 8192;
 
+/// The texture baked over a mesh's own texture coordinates unless `--texture-size` says
+/// otherwise, texels a side.
+pub const DEFAULT_UV_TEXTURE_SIZE: u32 = 2048;
+
 /// Arguments of `tcf export`.
 #[derive(Debug, Args)]
 pub struct ExportArgs {
@@ -33,9 +37,10 @@ pub struct ExportArgs {
     /// Output folder: DIR/textured.glb and DIR/textured.ply.
     #[arg(short, long, value_name = "DIR")]
     pub output: PathBuf,
-    /// Also bake the texture into an N × N base-colour image in the .glb, each triangle in
-    /// a cell of its own, so that the veins show however coarse the mesh (without it: the
-    /// colour at the vertices, as fine as the mesh's vertex spacing).
+    /// Bake the texture into an N × N base-colour image in the .glb: over the mesh's own
+    /// texture coordinates where its file has them (OBJ `vt`; N 2048 unless given), else
+    /// each triangle in a cell of its own, so that the veins show however coarse the mesh
+    /// (without either: the colour at the vertices, as fine as the mesh's vertex spacing).
     #[arg(long, value_name = "N")]
     pub texture_size: Option<u32>,
 }
@@ -67,33 +72,36 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     let set = ControlSet::read(&args.controls)?;
     let tcf = Tcf::new(&set, project.pattern);
     // Checked, as every input, before the work.
-    let cells = args
-        .texture_size
-        .map(|n| {
-            if n == 0 || n > MAX_TEXTURE_SIZE {
-                return Err(InputError::new(
-                    "command line",
-                    "--texture-size",
-                    format!("expected 1 to {MAX_TEXTURE_SIZE} texels, found {n}"),
-                ));
-            }
-            let cell = Atlas::cell_px(n, mesh.triangles.len());
-            if cell < MIN_CELL_PX {
-                let needed = Atlas::bake_size(mesh.triangles.len());
-                return Err(InputError::new(
-                    "command line",
-                    "--texture-size",
-                    format!(
-                        "expected a texture of at least {needed} texels a side for the mesh's \
-                         {} triangles ({MIN_CELL_PX} a triangle), found {n}",
-                        mesh.triangles.len()
-                    ),
-                ));
-            }
-            Ok(n)
-        })
-        .transpose()?;
-    let atlas = cells.map(|n| Atlas::bake(&mesh, &tcf, n));
+    let size_error = |expected: String| InputError::new("command line", "--texture-size", expected);
+    if let Some(n) = args.texture_size
+        && !(1..=MAX_TEXTURE_SIZE).contains(&n)
+    {
+        return Err(size_error(format!(
+            "expected 1 to {MAX_TEXTURE_SIZE} texels, found {n}"
+        ))
+        .into());
+    }
+    let atlas = if mesh.texture_coordinates.is_some() {
+        // The mesh's own layout: baked at the size asked for, or the default.
+        Atlas::bake_uv(
+            &mesh,
+            &tcf,
+            args.texture_size.unwrap_or(DEFAULT_UV_TEXTURE_SIZE),
+        )
+    } else if let Some(n) = args.texture_size {
+        if Atlas::cell_px(n, mesh.triangles.len()) < MIN_CELL_PX {
+            return Err(size_error(format!(
+                "expected a texture of at least {} texels a side for the mesh's {} triangles \
+                 ({MIN_CELL_PX} a triangle), found {n}",
+                Atlas::bake_size(mesh.triangles.len()),
+                mesh.triangles.len()
+            ))
+            .into());
+        }
+        Some(Atlas::bake(&mesh, &tcf, n))
+    } else {
+        None
+    };
     export_to(&mesh, &tcf, atlas.as_ref(), &args.output, true)?;
     eprintln!(
         "wrote {} and {}",

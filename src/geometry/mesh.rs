@@ -1,7 +1,16 @@
 //! The triangle mesh every reader produces: positions in the file's own units (world
 //! frame), triangles as vertex-index triples, and shading normals per triangle corner.
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
+
+/// Texture coordinates of a mesh's triangle corners, as its file gives them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TextureCoordinates {
+    /// (u, v), with OBJ's convention: (0, 0) the image's bottom left, v upwards.
+    pub uvs: Vec<DVec2>,
+    /// Per triangle of the mesh, the index into `uvs` of each corner.
+    pub triangles: Vec<[u32; 3]>,
+}
 
 /// A triangle mesh.
 #[derive(Debug, Clone, PartialEq)]
@@ -15,6 +24,8 @@ pub struct Mesh {
     pub normals: Vec<DVec3>,
     /// Per triangle, the index into `normals` of each corner's shading normal.
     pub normal_triangles: Vec<[u32; 3]>,
+    /// Where the file gives every corner one: texture coordinates.
+    pub texture_coordinates: Option<TextureCoordinates>,
 }
 
 impl Mesh {
@@ -27,6 +38,7 @@ impl Mesh {
             triangles,
             normals,
             normal_triangles,
+            texture_coordinates: None,
         }
     }
 

@@ -1,14 +1,15 @@
-//! Wavefront OBJ meshes: `v` positions, `vn` normals, `f` polygons (fanned into
-//! triangles) with `v`, `v/vt`, `v//vn` and `v/vt/vn` corners and negative (relative)
-//! indices. Other statements (`vt`, `o`, `g`, `s`, `usemtl`, `mtllib`, `l`, …) are ignored.
-//! Corners without `vn` get angle-weighted vertex normals computed from the triangles.
+//! Wavefront OBJ meshes: `v` positions, `vn` normals, `vt` texture coordinates, `f`
+//! polygons (fanned into triangles) with `v`, `v/vt`, `v//vn` and `v/vt/vn` corners and
+//! negative (relative) indices. Other statements (`o`, `g`, `s`, `usemtl`, `mtllib`, `l`,
+//! …) are ignored. Corners without `vn` get angle-weighted vertex normals computed from the
+//! triangles; texture coordinates are kept where every corner has one.
 
 use std::path::Path;
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 
 use crate::error::{InputError, Result};
-use crate::geometry::mesh::{Mesh, angle_weighted_normals};
+use crate::geometry::mesh::{Mesh, TextureCoordinates, angle_weighted_normals};
 
 /// Reads an OBJ file.
 pub fn read(path: &Path) -> Result<Mesh> {
@@ -26,10 +27,12 @@ enum CornerNormal {
 pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
     let mut positions: Vec<DVec3> = Vec::new();
     let mut normals: Vec<DVec3> = Vec::new();
+    let mut uvs: Vec<DVec2> = Vec::new();
+    let mut uv_triangles: Vec<[Option<u32>; 3]> = Vec::new();
     let mut triangles: Vec<[u32; 3]> = Vec::new();
     let mut corner_normals: Vec<[CornerNormal; 3]> = Vec::new();
     let mut any_explicit = false;
-    let mut corners: Vec<(u32, CornerNormal)> = Vec::new();
+    let mut corners: Vec<(u32, CornerNormal, Option<u32>)> = Vec::new();
     for (index, raw) in bytes.split(|&b| b == b'\n').enumerate() {
         let line_number = index + 1;
         let err = |expected: String| InputError::new(file, format!("line {line_number}"), expected);
@@ -61,13 +64,33 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
                     normals.push(DVec3::from_array(xyz).normalize_or_zero());
                 }
             }
+            "vt" => {
+                let mut uv = [0.0; 2];
+                for (c, value) in uv.iter_mut().enumerate() {
+                    let field = fields.next().ok_or_else(|| {
+                        err(format!("expected 2 coordinates after `vt`, found {c}"))
+                    })?;
+                    *value = field
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|v| v.is_finite())
+                        .ok_or_else(|| err(format!("expected a finite number, found {field:?}")))?;
+                }
+                uvs.push(DVec2::from_array(uv));
+            }
             "f" => {
                 corners.clear();
                 for field in fields {
                     let mut parts = field.split('/');
                     let vertex = resolve(parts.next().unwrap_or(""), positions.len(), "vertex")
                         .map_err(|e| err(format!("{e} in face corner {field:?}")))?;
-                    let _texture = parts.next();
+                    let texture = match parts.next() {
+                        Some(t) if !t.is_empty() => Some(
+                            resolve(t, uvs.len(), "texture coordinate")
+                                .map_err(|e| err(format!("{e} in face corner {field:?}")))?,
+                        ),
+                        _ => None,
+                    };
                     let normal = match parts.next() {
                         Some(n) if !n.is_empty() => {
                             any_explicit = true;
@@ -78,7 +101,7 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
                         }
                         _ => CornerNormal::Computed,
                     };
-                    corners.push((vertex, normal));
+                    corners.push((vertex, normal, texture));
                 }
                 if corners.len() < 3 {
                     return Err(err(format!(
@@ -94,6 +117,7 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
                     }
                     triangles.push([a.0, b.0, c.0]);
                     corner_normals.push([a.1, b.1, c.1]);
+                    uv_triangles.push([a.2, b.2, c.2]);
                 }
             }
             _ => {}
@@ -106,6 +130,14 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
             "expected at least one triangle, found none",
         ));
     }
+    let texture_coordinates = uv_triangles
+        .iter()
+        .map(|corners| {
+            let [a, b, c] = *corners;
+            Some([a?, b?, c?])
+        })
+        .collect::<Option<Vec<[u32; 3]>>>()
+        .map(|triangles| TextureCoordinates { uvs, triangles });
     let computed = angle_weighted_normals(&positions, &triangles);
     if !any_explicit {
         return Ok(Mesh {
@@ -113,6 +145,7 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
             normal_triangles: triangles.clone(),
             triangles,
             normals: computed,
+            texture_coordinates,
         });
     }
     // Explicit normals first, then the computed vertex normals after them.
@@ -133,6 +166,7 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
         triangles,
         normals,
         normal_triangles,
+        texture_coordinates,
     })
 }
 
@@ -167,6 +201,10 @@ mod tests {
         assert_eq!(mesh.triangles, vec![[0, 1, 2], [0, 2, 3]]);
         assert_eq!(mesh.normals[0], DVec3::Z);
         assert_eq!(mesh.normal_triangles, mesh.triangles);
+        // Every corner has a texture coordinate: kept, fanned as the vertices are.
+        let uv = mesh.texture_coordinates.unwrap();
+        assert_eq!(uv.triangles, vec![[0, 0, 0], [0, 0, 0]]);
+        assert_eq!(uv.uvs, vec![glam::DVec2::ZERO]);
     }
 
     #[test]
@@ -201,6 +239,15 @@ mod tests {
             (
                 "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1//1 2 3\n",
                 "normal index 1 is out of range",
+            ),
+            ("vt 0 x\n", "line 1: expected a finite number"),
+            (
+                "vt 0\n",
+                "line 1: expected 2 coordinates after `vt`, found 1",
+            ),
+            (
+                "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/1\n",
+                "line 5: texture coordinate index 2 is out of range",
             ),
             ("v 0 0 0\n", "faces: expected at least one triangle"),
             ("", "expected at least one triangle"),

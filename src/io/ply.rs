@@ -304,6 +304,7 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
             normal_triangles: triangles.clone(),
             triangles,
             normals,
+            texture_coordinates: None,
         });
     }
     Ok(Mesh::with_computed_normals(positions, triangles))
