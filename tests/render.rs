@@ -388,3 +388,28 @@ fn a_sphere_renders_the_tcf_at_its_closed_form_hits() {
     }
     assert!(checked > 50, "{checked}");
 }
+
+#[test]
+fn a_render_s_own_centre_rays_give_its_coverage() {
+    // A square smaller than the view, so the image has both object and background; every
+    // sampling, odd (the centre ray among the render's) and even (cast apart).
+    let mesh = tcf::io::obj::parse(
+        b"v -0.9 -0.7 0\nv 1.1 -0.7 0\nv 1.1 0.8 0\nv -0.9 0.8 0\nf 1 2 3 4\n",
+        Path::new("square.obj"),
+    )
+    .unwrap();
+    let bvh = tcf::geometry::bvh::Bvh::new(&mesh);
+    let tcf = tcf_of(CONTROLS);
+    let camera = camera();
+    for samples in [1, 4, 9, 16] {
+        let photos: tcf::project::Photos =
+            serde_json::from_str(&format!(r#"{{"antialiasing": {samples}}}"#)).unwrap();
+        let effects = tcf::render::Effects::from_photos(&photos);
+        let renderer = tcf::render::Renderer::new(&mesh, &bvh, &tcf, &effects);
+        let (image, hits) = renderer.render_with_coverage(&camera, || {});
+        assert_eq!(hits, renderer.coverage(&camera), "{samples} samples");
+        assert_eq!(image, renderer.render(&camera, || {}));
+        let object = hits.iter().filter(|h| **h).count();
+        assert!(object > 100 && object < 64 * 48 - 100, "{object}");
+    }
+}

@@ -379,52 +379,81 @@ impl Renderer<'_> {
     /// Every pixel depends only on its own rays, so the image does not depend on the
     /// number of threads.
     pub fn render(&self, camera: &PosedCamera, on_row: impl Fn() + Sync) -> Vec<Rgb> {
+        self.render_with_coverage(camera, on_row).0
+    }
+
+    /// [`Renderer::render`], with [`Renderer::coverage`] beside it: with an odd number of
+    /// samples per axis the centre ray is one of the render's own, so no ray is cast twice
+    /// (an even number casts the centre rays apart).
+    pub fn render_with_coverage(
+        &self,
+        camera: &PosedCamera,
+        on_row: impl Fn() + Sync,
+    ) -> (Vec<Rgb>, Vec<bool>) {
         let (w, h) = (
             camera.intrinsics.width as usize,
             camera.intrinsics.height as usize,
         );
         let n = self.effects.samples_per_axis;
+        let per_pixel = (n * n) as usize;
+        // The centre sample's index among a pixel's, where there is one.
+        let centre = (n % 2 == 1).then_some((n / 2 * n + n / 2) as usize);
         let mut image = vec![[0.0; 3]; w * h];
+        let mut hits = vec![false; w * h];
         let samples = f64::from(n * n);
-        image.par_chunks_mut(w).enumerate().for_each_init(
-            || {
-                (
-                    Scratch::default(),
-                    RowRays::default(),
-                    RowShading::default(),
-                )
-            },
-            |(scratch, row_rays, shading), (y, row)| {
-                // The row's sub-pixel rays, pixel by pixel: neighbours share a packet.
-                row_rays.cast(
-                    self.bvh,
-                    (0..w).flat_map(|x| {
-                        (0..n * n).map(move |s| {
-                            let (i, j) = (s % n, s / n);
-                            let sub = DVec2::new(
-                                x as f64 + (f64::from(i) + 0.5) / f64::from(n),
-                                y as f64 + (f64::from(j) + 0.5) / f64::from(n),
-                            );
-                            camera
-                                .ray(sub)
-                                .map(|(origin, direction)| Ray::new(origin, direction))
-                        })
-                    }),
-                );
-                self.shade_row(row_rays, shading, scratch);
-                for (pixel, colours) in row
-                    .iter_mut()
-                    .zip(shading.colours.chunks_exact((n * n) as usize))
-                {
-                    let mut sum = [0.0; 3];
-                    for colour in colours {
-                        (0..3).for_each(|c| sum[c] += colour[c]);
-                    }
-                    *pixel = sum.map(|s| s / samples);
-                }
-                on_row();
-            },
-        );
         image
+            .par_chunks_mut(w)
+            .zip(hits.par_chunks_mut(w))
+            .enumerate()
+            .for_each_init(
+                || {
+                    (
+                        Scratch::default(),
+                        RowRays::default(),
+                        RowShading::default(),
+                    )
+                },
+                |(scratch, row_rays, shading), (y, (row, row_hits))| {
+                    // The row's sub-pixel rays, pixel by pixel: neighbours share a packet.
+                    row_rays.cast(
+                        self.bvh,
+                        (0..w).flat_map(|x| {
+                            (0..n * n).map(move |s| {
+                                let (i, j) = (s % n, s / n);
+                                let sub = DVec2::new(
+                                    x as f64 + (f64::from(i) + 0.5) / f64::from(n),
+                                    y as f64 + (f64::from(j) + 0.5) / f64::from(n),
+                                );
+                                camera
+                                    .ray(sub)
+                                    .map(|(origin, direction)| Ray::new(origin, direction))
+                            })
+                        }),
+                    );
+                    if let Some(centre) = centre {
+                        for (hit, (ray, first)) in row_hits
+                            .iter_mut()
+                            .zip(row_rays.results().skip(centre).step_by(per_pixel))
+                        {
+                            *hit = ray.is_some() && first.is_some();
+                        }
+                    }
+                    self.shade_row(row_rays, shading, scratch);
+                    for (pixel, colours) in
+                        row.iter_mut().zip(shading.colours.chunks_exact(per_pixel))
+                    {
+                        let mut sum = [0.0; 3];
+                        for colour in colours {
+                            (0..3).for_each(|c| sum[c] += colour[c]);
+                        }
+                        *pixel = sum.map(|s| s / samples);
+                    }
+                    on_row();
+                },
+            );
+        if centre.is_none() {
+            hits = self.coverage(camera);
+        }
+        (image, hits)
     }
 }

@@ -365,7 +365,7 @@ pub fn verify(
         let camera = &photo.camera;
         let (w, h) = (image.width, image.height);
         let render_clock = Instant::now();
-        let mut linear = renderer.render(camera, &on_row);
+        let (mut linear, hit) = renderer.render_with_coverage(camera, &on_row);
         camera_effects::apply(
             &mut linear,
             w as usize,
@@ -375,7 +375,6 @@ pub fn verify(
             0,
             index as u64,
         );
-        let hit = renderer.coverage(camera);
         let seconds = render_clock.elapsed().as_secs_f64();
         render_seconds += seconds;
         let render: Vec<u8> = linear
