@@ -1327,3 +1327,55 @@ fn a_looser_tolerance_stops_the_stages_sooner() {
         "{loose} iterations at 1e-2, {strict} at the default 1e-6"
     );
 }
+
+#[test]
+fn every_iterative_stage_accounts_for_its_time() {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        TURNED,
+        r#"{"annotations": {"max_strokes": 20}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let out = dir.path().join("fit");
+    let o = Command::new(TCF)
+        .args(["fit", "--quiet", "--profile", "-o"])
+        .arg(&out)
+        .arg(&data)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("taking the samples and their weights"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("whole fit"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["observations"]["seconds"].as_f64().unwrap() >= 0.0);
+    let mut profiled = 0;
+    for stage in summary["stages"].as_array().unwrap() {
+        let Some(p) = stage.get("profile") else {
+            assert!(stage["termination"].is_null(), "{stage}");
+            continue;
+        };
+        profiled += 1;
+        let part = |k: &str| p[k].as_f64().unwrap();
+        let parts = [
+            "residuals_seconds",
+            "jacobian_seconds",
+            "normal_equations_seconds",
+            "factoring_seconds",
+        ];
+        assert!(parts.iter().all(|k| part(k) >= 0.0), "{p}");
+        let sum: f64 = parts.iter().map(|k| part(k)).sum();
+        assert!(sum <= stage["seconds"].as_f64().unwrap() + 1e-6, "{stage}");
+        // One linearisation an iteration; a cost for the start and every step tried.
+        let iterations = stage["iterations"].as_u64().unwrap();
+        assert_eq!(p["linearisations"].as_u64().unwrap(), iterations);
+        assert!(p["cost_evaluations"].as_u64().unwrap() > iterations, "{p}");
+    }
+    assert!(profiled >= 2, "{}", summary["stages"]);
+}

@@ -34,6 +34,11 @@ pub struct FitArgs {
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,
+    /// After the fit, print where every stage's time went: the residuals, their Jacobian
+    /// rows, forming and factoring the normal equations, and the rest (building the
+    /// stage's problem), in seconds (also in summary.json → stages[].profile).
+    #[arg(long)]
+    pub profile: bool,
 }
 
 /// One stage as the terminal shows it: an iterative stage with its iterations, its cost
@@ -156,6 +161,55 @@ pub fn fit_and_write(
     Ok(outcome)
 }
 
+/// Where every stage's time went, as a table for the terminal.
+pub fn profile_table(summary: &FitSummary) -> String {
+    let mut out = format!(
+        "taking the samples and their weights: {:.2} s\n{:<50} {:>8} {:>10} {:>10} {:>10} {:>10} {:>8}\n",
+        summary.observations.seconds,
+        "stage",
+        "seconds",
+        "residuals",
+        "jacobian",
+        "normal eq",
+        "factoring",
+        "other"
+    );
+    for stage in &summary.stages {
+        let name: String = stage.name.chars().take(50).collect();
+        match &stage.profile {
+            Some(p) => {
+                let other = stage.seconds
+                    - p.residuals_seconds
+                    - p.jacobian_seconds
+                    - p.normal_equations_seconds
+                    - p.factoring_seconds;
+                out.push_str(&format!(
+                    "{name:<50} {:>8.2} {:>10.2} {:>10.2} {:>10.2} {:>10.3} {:>8.2}\n",
+                    stage.seconds,
+                    p.residuals_seconds,
+                    p.jacobian_seconds,
+                    p.normal_equations_seconds,
+                    p.factoring_seconds,
+                    other.max(0.0)
+                ));
+            }
+            None => out.push_str(&format!(
+                "{name:<50} {:>8.2} {:>10} {:>10} {:>10} {:>10} {:>8.2}\n",
+                stage.seconds, "", "", "", "", stage.seconds
+            )),
+        }
+    }
+    let staged: f64 = summary.stages.iter().map(|s| s.seconds).sum();
+    out.push_str(&format!(
+        "{:<50} {:>8.2}\n{:<50} {:>8.2}\n",
+        "between the stages (residuals per photograph, verdict)",
+        (summary.seconds - staged - summary.observations.seconds).max(0.0),
+        "whole fit",
+        summary.seconds
+    ));
+    out
+}
+
 /// Tells the terminal whether the fit explains its data, and if not, why and where.
 fn print_verdict(verdict: &Verdict) {
     if verdict.explained {
@@ -205,6 +259,9 @@ pub fn run(args: &FitArgs) -> Result<()> {
     crate::io::check_output(&args.dataset, &args.output)?;
     let dataset = Dataset::load(&args.dataset)?;
     let outcome = fit_and_write(&dataset, &args.dataset, &args.output, args.quiet)?;
+    if args.profile {
+        eprint!("{}", profile_table(&outcome.summary));
+    }
     match strict_failure(&outcome.summary) {
         Some(failure) if args.strict => Err(failure),
         _ => Ok(()),

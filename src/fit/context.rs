@@ -38,6 +38,9 @@ pub struct FitContext<'d> {
     /// The strokes' samples, with the weights of the starting positions (a stage that fits
     /// positions rebuilds its weight tables from them).
     pub observations: Observations,
+    /// Seconds spent taking the strokes' samples and their weights (placing the control
+    /// points included, where the dataset has none).
+    pub observations_seconds: f64,
     /// The set's texture ids, blended where several weigh (SPEC §3.4).
     pub textures: Textures,
     /// The crest level of the strokes, `φ ≡ crest (mod 1)` (one for every vein id).
@@ -109,6 +112,7 @@ impl<'d> FitContext<'d> {
     pub fn prepare(dataset: &'d Dataset, control: &'d FitControl) -> Result<(Self, ControlSet)> {
         let project = &dataset.project;
         let solver = &project.solver;
+        let clock = std::time::Instant::now();
         let sampling = SamplingSettings::of_dataset(dataset);
         let set = match &dataset.start {
             Some(s) => s.clone(),
@@ -149,6 +153,7 @@ impl<'d> FitContext<'d> {
             &Weighting::of_set(&set, solver.nearest as usize),
             &sampling,
         );
+        let observations_seconds = clock.elapsed().as_secs_f64();
         let planar = textures.ids().iter().all(|k| {
             matches!(
                 k,
@@ -183,6 +188,7 @@ impl<'d> FitContext<'d> {
             dataset,
             control,
             observations,
+            observations_seconds,
             textures,
             crest,
             planar,
@@ -204,6 +210,7 @@ impl<'d> FitContext<'d> {
             dataset: self.dataset,
             control: self.control,
             observations,
+            observations_seconds: self.observations_seconds,
             textures: self.textures.clone(),
             crest: self.crest,
             planar: self.planar,
@@ -386,6 +393,7 @@ impl<'d> FitContext<'d> {
             termination: Some(m.termination),
             cost_history: m.history.clone(),
             seconds: clock.elapsed().as_secs_f64(),
+            profile: Some(m.profile),
         };
         Ok((m.x, summary))
     }

@@ -52,6 +52,26 @@ pub struct Linearisation {
     pub gradient: DVector<f64>,
     /// `Jᵀ J`.
     pub hessian: Curvature,
+    /// Of the time it took, seconds spent on the residuals and their Jacobian rows (the
+    /// rest formed `Jᵀ r` and `Jᵀ J`); `None` where the problem does not tell them apart.
+    pub evaluation_seconds: Option<f64>,
+}
+
+/// Where a stage's solver spent its time, seconds (wall clock, both cores).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct SolverProfile {
+    /// Evaluating the residuals alone (the cost of every step tried).
+    pub residuals_seconds: f64,
+    /// Evaluating the residuals with their Jacobian rows.
+    pub jacobian_seconds: f64,
+    /// Forming the normal equations, `Jᵀ r` and `Jᵀ J`, from those rows.
+    pub normal_equations_seconds: f64,
+    /// Factoring and solving the damped normal equations, every damping tried.
+    pub factoring_seconds: f64,
+    /// Linearisations (one an iteration).
+    pub linearisations: u64,
+    /// Cost evaluations (the start and every step tried).
+    pub cost_evaluations: u64,
 }
 
 /// `JᵀJ`, dense or block-sparse.
@@ -151,6 +171,8 @@ pub struct LevenbergMarquardt {
     pub interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     /// Told of every iteration.
     pub observer: Option<IterationObserver>,
+    /// Where the time went.
+    pub profile: SolverProfile,
 }
 
 impl Default for LevenbergMarquardt {
@@ -167,6 +189,7 @@ impl Default for LevenbergMarquardt {
             history: Vec::new(),
             interrupt: None,
             observer: None,
+            profile: SolverProfile::default(),
         }
     }
 }
@@ -217,7 +240,10 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
             .get_param()
             .cloned()
             .ok_or_else(|| Error::msg("Levenberg-Marquardt needs a starting point"))?;
+        let clock = std::time::Instant::now();
         let cost = problem.problem("cost", |p| p.cost(&x))?;
+        self.profile.residuals_seconds += clock.elapsed().as_secs_f64();
+        self.profile.cost_evaluations += 1;
         if !cost.is_finite() {
             return Err(Error::msg("the cost is not finite at the start"));
         }
@@ -237,7 +263,13 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
         let x = state
             .take_param()
             .ok_or_else(|| Error::msg("no parameters in the state"))?;
+        let clock = std::time::Instant::now();
         let mut lin = problem.problem("linearise", |p| p.linearise(&x))?;
+        let seconds = clock.elapsed().as_secs_f64();
+        let evaluation = lin.evaluation_seconds.unwrap_or(seconds).min(seconds);
+        self.profile.jacobian_seconds += evaluation;
+        self.profile.normal_equations_seconds += seconds - evaluation;
+        self.profile.linearisations += 1;
         let n = x.len();
         let max_diagonal = (0..n).map(|i| lin.hessian.diagonal(i)).fold(0.0, f64::max);
         // Parameters the residuals barely see would take steps of their rounding noise
@@ -267,7 +299,10 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
         }
         for _ in 0..MAX_REFUSALS {
             let shift: Vec<f64> = scaling.iter().map(|d| self.lambda * d).collect();
-            let Some(step) = lin.hessian.solve(&shift, &held, &(-&lin.gradient)) else {
+            let clock = std::time::Instant::now();
+            let solved = lin.hessian.solve(&shift, &held, &(-&lin.gradient));
+            self.profile.factoring_seconds += clock.elapsed().as_secs_f64();
+            let Some(step) = solved else {
                 self.lambda *= self.nu;
                 self.nu *= 2.0;
                 continue;
@@ -278,7 +313,10 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
             }
             let predicted = -(lin.gradient.dot(&step) + 0.5 * step.dot(&curvature));
             let candidate = &x + &step;
+            let clock = std::time::Instant::now();
             let cost = problem.problem("cost", |p| p.cost(&candidate))?;
+            self.profile.residuals_seconds += clock.elapsed().as_secs_f64();
+            self.profile.cost_evaluations += 1;
             let rho = (lin.cost - cost) / predicted;
             if cost.is_finite() && predicted > 0.0 && rho > 0.0 {
                 self.lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
@@ -350,6 +388,7 @@ pub fn minimise<O: NormalEquations>(
         cost,
         iterations,
         termination: solver.termination(),
+        profile: solver.profile,
         history: solver.history,
     })
 }
@@ -367,6 +406,8 @@ pub struct Minimum {
     pub termination: Termination,
     /// Cost per iteration, the start first.
     pub history: Vec<f64>,
+    /// Where the time went.
+    pub profile: SolverProfile,
 }
 
 #[cfg(test)]
@@ -388,6 +429,7 @@ mod tests {
                 residuals: r.len(),
                 gradient: &jt * &r,
                 hessian: Curvature::Dense(&jt * &j),
+                evaluation_seconds: None,
             })
         }
     }
@@ -418,6 +460,7 @@ mod tests {
                 residuals: r.len(),
                 gradient: j.transpose() * &r,
                 hessian: Curvature::Sparse(BlockSparse::normal_matrix(&groups, n / size, size)),
+                evaluation_seconds: None,
             })
         }
     }

@@ -213,6 +213,7 @@ fn outcome(
             level_stride: observations.level_stride,
             colour_stride_px: fit.colour_stride,
             dropped: observations.dropped.clone(),
+            seconds: fit.observations_seconds,
             nearest: (solver.nearest > 0 && (solver.nearest as usize) < points)
                 .then_some(solver.nearest),
             neglected_weight: NeglectedWeight {

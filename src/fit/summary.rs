@@ -10,7 +10,7 @@ use crate::tcf::ControlSet;
 
 use crate::dataset::{Dataset, LeftOut};
 
-use super::lm::Termination;
+use super::lm::{SolverProfile, Termination};
 use super::observations::{Dropped, Observations};
 use super::verdict::Verdict;
 
@@ -38,6 +38,10 @@ pub struct StageSummary {
     pub cost_history: Vec<f64>,
     /// Wall time, seconds.
     pub seconds: f64,
+    /// Of an iterative stage, where the solver's time went (the rest of `seconds` built
+    /// the stage's problem).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile: Option<SolverProfile>,
 }
 
 impl StageSummary {
@@ -59,6 +63,7 @@ impl StageSummary {
             termination: None,
             cost_history: Vec::new(),
             seconds,
+            profile: None,
         }
     }
 }
@@ -103,6 +108,8 @@ pub struct ObservationSummary {
     pub colour_stride_px: u32,
     /// What was dropped and why.
     pub dropped: Dropped,
+    /// Seconds spent taking the samples and their weights, before any stage.
+    pub seconds: f64,
     /// Control points whose weights are kept at each sample (`null`: all).
     pub nearest: Option<u32>,
     /// The weight the truncation leaves out (all 0 when every point is kept).

@@ -340,7 +340,9 @@ impl NormalEquations for GeometricProblem<'_> {
     }
 
     fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, argmin::core::Error> {
+        let clock = std::time::Instant::now();
         let blocks = self.rows(x, true);
+        let evaluation_seconds = Some(clock.elapsed().as_secs_f64());
         let p = self.layout.len();
         let cost: f64 = blocks.iter().map(|b| b.cost).sum();
         let residuals = blocks.iter().map(|b| b.residuals.len()).sum();
@@ -367,6 +369,7 @@ impl NormalEquations for GeometricProblem<'_> {
                 residuals,
                 gradient: DVector::from_vec(gradient),
                 hessian: Curvature::Sparse(matrix),
+                evaluation_seconds,
             });
         }
         // JᵀJ block by block: each block's `J_Bᵀ J_B` is a small matrix product over the
@@ -392,6 +395,7 @@ impl NormalEquations for GeometricProblem<'_> {
             residuals,
             gradient: DVector::from_vec(gradient),
             hessian: Curvature::Dense(DMatrix::from_vec(p, p, hessian)),
+            evaluation_seconds,
         })
     }
 }

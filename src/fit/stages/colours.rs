@@ -103,6 +103,7 @@ impl Stage for Colours {
             termination: None,
             cost_history: Vec::new(),
             seconds: clock.elapsed().as_secs_f64(),
+            profile: None,
         });
         Ok(state)
     }
