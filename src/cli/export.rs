@@ -38,7 +38,8 @@ pub struct ExportArgs {
     #[arg(short, long, value_name = "DIR")]
     pub output: PathBuf,
     /// Bake the texture into an N × N base-colour image in the .glb: over the mesh's own
-    /// texture coordinates where its file has them (OBJ `vt`; N 2048 unless given), else
+    /// texture coordinates where its file has them (OBJ `vt`, PLY `u v`, `s t` or
+    /// `texture_u texture_v`; N 2048 unless given), else
     /// each triangle in a cell of its own, so that the veins show however coarse the mesh
     /// (without either: the colour at the vertices, as fine as the mesh's vertex spacing).
     #[arg(long, value_name = "N")]

@@ -1,15 +1,21 @@
 //! PLY meshes (ASCII, binary little- and big-endian): the `vertex` element's `x y z`
-//! (and `nx ny nz` when present), `face` lists (`vertex_indices` or `vertex_index`,
+//! (and `nx ny nz`, and texture coordinates `u v`, `s t` or `texture_u texture_v`, when
+//! present), `face` lists (`vertex_indices` or `vertex_index`,
 //! fanned into triangles) and `tristrips` lists (strips split at −1, alternating winding).
 //! Other elements and properties are read past. Errors name the header line, the body line
 //! (ASCII) or the byte offset (binary).
 
 use std::path::Path;
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 
 use crate::error::{InputError, Result};
-use crate::geometry::mesh::Mesh;
+use crate::geometry::mesh::{Mesh, TextureCoordinates};
+
+/// Vertex property pairs read as texture coordinates (u, v), the first pair present:
+/// MeshLab and Open3D write `s t` or `texture_u texture_v`, others `u v`.
+const TEXTURE_COORDINATE_NAMES: [[&str; 2]; 3] =
+    [["u", "v"], ["s", "t"], ["texture_u", "texture_v"]];
 
 /// Reads a PLY file.
 pub fn read(path: &Path) -> Result<Mesh> {
@@ -165,12 +171,20 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
     let mut positions: Vec<DVec3> = Vec::new();
     let mut normals: Vec<DVec3> = Vec::new();
     let mut has_normals = false;
+    let mut uvs: Vec<DVec2> = Vec::new();
+    let mut has_uvs = false;
     let mut triangles: Vec<[u32; 3]> = Vec::new();
     let mut list: Vec<i64> = Vec::new();
     for element in &elements {
         let is_vertex = element.name == "vertex";
         let position_slots = ["x", "y", "z"].map(|n| slot(element, n));
         let normal_slots = ["nx", "ny", "nz"].map(|n| slot(element, n));
+        // Texture coordinates under any of the names tools write them with.
+        let uv_slots = TEXTURE_COORDINATE_NAMES
+            .iter()
+            .map(|names| names.map(|n| slot(element, n)))
+            .find(|slots| slots.iter().all(Option::is_some))
+            .unwrap_or([None, None]);
         if is_vertex {
             if position_slots.iter().any(Option::is_none) {
                 return Err(InputError::new(
@@ -180,6 +194,7 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
                 ));
             }
             has_normals = normal_slots.iter().all(Option::is_some);
+            has_uvs = uv_slots.iter().all(Option::is_some);
             // Never trust a count beyond what the file could hold.
             positions.reserve(element.count.min(bytes.len()));
         }
@@ -194,6 +209,7 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
             }
             let mut xyz = [0.0; 3];
             let mut nxyz = [0.0; 3];
+            let mut uv = [0.0; 2];
             for (p, property) in element.properties.iter().enumerate() {
                 match property {
                     Property::Scalar(name, kind) => {
@@ -211,6 +227,11 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
                                 }
                                 if normal_slots[c] == Some(p) {
                                     nxyz[c] = if v.is_finite() { v } else { 0.0 };
+                                }
+                            }
+                            for c in 0..2 {
+                                if uv_slots[c] == Some(p) {
+                                    uv[c] = if v.is_finite() { v } else { 0.0 };
                                 }
                             }
                         }
@@ -282,6 +303,9 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
                 if has_normals {
                     normals.push(DVec3::from_array(nxyz).normalize_or_zero());
                 }
+                if has_uvs {
+                    uvs.push(DVec2::from_array(uv));
+                }
             }
             if format == Format::Ascii && body.tokens.len() > 0 {
                 return Err(body.error(format!(
@@ -298,16 +322,23 @@ pub fn parse(bytes: &[u8], file: &Path) -> Result<Mesh, InputError> {
             "expected at least one triangle, found none",
         ));
     }
+    let texture_coordinates = has_uvs.then(|| TextureCoordinates {
+        uvs,
+        triangles: triangles.clone(),
+    });
     if has_normals && normals.iter().all(|n| *n != DVec3::ZERO) {
         return Ok(Mesh {
             positions,
             normal_triangles: triangles.clone(),
             triangles,
             normals,
-            texture_coordinates: None,
+            texture_coordinates,
         });
     }
-    Ok(Mesh::with_computed_normals(positions, triangles))
+    Ok(Mesh {
+        texture_coordinates,
+        ..Mesh::with_computed_normals(positions, triangles)
+    })
 }
 
 /// Adds a triangle unless two of its corners are the same vertex (no surface; strips use
@@ -457,6 +488,27 @@ mod tests {
             });
         }
         out
+    }
+
+    #[test]
+    fn vertex_texture_coordinates_are_kept_under_any_of_their_names() {
+        for (u, v) in [("u", "v"), ("s", "t"), ("texture_u", "texture_v")] {
+            let text = format!(
+                "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                 property float z\nproperty float {u}\nproperty float {v}\nelement face 1\n\
+                 property list uchar int vertex_indices\nend_header\n\
+                 0 0 0 0 0\n1 0 0 1 0\n0 1 0 0 0.5\n3 0 1 2\n"
+            );
+            let mesh = parse(text.as_bytes(), Path::new("m.ply")).unwrap();
+            let uv = mesh.texture_coordinates.expect(u);
+            assert_eq!(uv.uvs, [DVec2::ZERO, DVec2::X, DVec2::new(0.0, 0.5)]);
+            assert_eq!(uv.triangles, mesh.triangles);
+        }
+        let bare = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                    property float z\nproperty float u\nelement face 1\n\
+                    property list uchar int vertex_indices\nend_header\n0 0 0 0\n1 0 0 1\n0 1 0 0\n3 0 1 2\n";
+        let mesh = parse(bare.as_bytes(), Path::new("m.ply")).unwrap();
+        assert!(mesh.texture_coordinates.is_none());
     }
 
     #[test]
