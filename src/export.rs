@@ -45,15 +45,19 @@ pub struct Atlas {
 }
 
 impl Atlas {
+    /// Cells per side of the square grid holding `triangles`, one each.
+    fn cells_per_side(triangles: usize) -> u32 {
+        ((triangles.max(1) as f64).sqrt().ceil() as u32).max(1)
+    }
+
     /// The texels per side of a triangle's cell in an atlas of `size` for `triangles`.
     pub fn cell_px(size: u32, triangles: usize) -> u32 {
-        let cells = (triangles.max(1) as f64).sqrt().ceil() as u32;
-        size / cells.max(1)
+        size / Self::cells_per_side(triangles)
     }
 
     /// The smallest atlas whose cells are [`MIN_CELL_PX`] for `triangles`, texels a side.
     pub fn bake_size(triangles: usize) -> u32 {
-        (triangles.max(1) as f64).sqrt().ceil() as u32 * MIN_CELL_PX
+        Self::cells_per_side(triangles) * MIN_CELL_PX
     }
 
     /// Bakes `tcf`'s colour on `mesh` into a `size` × `size` atlas, whose cells must be
@@ -62,7 +66,7 @@ impl Atlas {
     pub fn bake(mesh: &Mesh, tcf: &Tcf, size: u32) -> Self {
         let triangles = mesh.triangles.len();
         let size = size.max(Self::bake_size(triangles));
-        let cells = (triangles.max(1) as f64).sqrt().ceil() as u32;
+        let cells = Self::cells_per_side(triangles);
         let cell = Self::cell_px(size, triangles);
         let (g, c) = (GUTTER_PX, f64::from(cell));
         // A triangle's corners in its cell, texels from the cell's top left.

@@ -18,7 +18,7 @@ pub const GLB: &str = "textured.glb";
 /// Name of the PLY file written.
 pub const PLY: &str = "textured.ply";
 
-/// The largest baked texture, texels a side (glTF viewers on phones stop at 8 192).
+/// The largest baked texture, texels a side.
 pub const MAX_TEXTURE_SIZE: u32 = 8192;
 
 /// The texture baked over a mesh's own texture coordinates unless `--texture-size` says

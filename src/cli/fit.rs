@@ -11,7 +11,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::fit::lm::Termination;
-use crate::fit::summary::LeftOutSummary;
 use crate::fit::verdict::Verdict;
 use crate::fit::{FitControl, FitOutcome, FitSummary, StageSummary, fit};
 use crate::io::{create_dir, write_json, write_text};
@@ -85,11 +84,7 @@ pub fn fit_and_write(
             dataset.photos.len(),
             path.display()
         );
-        let files = LeftOutSummary {
-            files: dataset.left_out.clone(),
-            ..LeftOutSummary::default()
-        };
-        for line in files.lines() {
+        for line in dataset.left_out.lines() {
             eprintln!("  {line}");
         }
         if let Some(found) = dataset.no_strokes_found() {
@@ -125,11 +120,7 @@ pub fn fit_and_write(
         for stage in &s.stages {
             eprintln!("  {}", stage_line(stage));
         }
-        let strokes = LeftOutSummary {
-            strokes_outside_masks: s.left_out.strokes_outside_masks.clone(),
-            ..LeftOutSummary::default()
-        };
-        for line in strokes.lines() {
+        if let Some(line) = s.left_out.stroke_line() {
             eprintln!("  {line}");
         }
         let o = &s.observations;

@@ -43,11 +43,7 @@ pub fn verify_and_write(
     quiet: bool,
 ) -> Result<Verification> {
     if !quiet {
-        let files = crate::fit::summary::LeftOutSummary {
-            files: dataset.left_out.clone(),
-            ..Default::default()
-        };
-        for line in files.lines() {
+        for line in dataset.left_out.lines() {
             eprintln!("{line}");
         }
     }
@@ -94,11 +90,7 @@ pub fn verify_and_write(
             o.unexplained_strokes,
             o.strokes
         );
-        let strokes = crate::fit::summary::LeftOutSummary {
-            strokes_outside_masks: verification.metrics.left_out.strokes_outside_masks.clone(),
-            ..Default::default()
-        };
-        for line in strokes.lines() {
+        if let Some(line) = verification.metrics.left_out.stroke_line() {
             eprintln!("{line}");
         }
         if let Some(a) = &o.alignment {

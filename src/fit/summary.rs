@@ -200,59 +200,60 @@ impl LeftOutSummary {
         }
     }
 
-    /// One line per kind of thing left out (none when nothing is), for the terminal.
-    pub fn lines(&self) -> Vec<String> {
-        let list = |names: &[String]| {
-            const SHOWN: usize = 8;
-            let mut shown = names
-                .iter()
-                .take(SHOWN)
-                .cloned()
-                .collect::<Vec<_>>()
-                .join(", ");
-            if names.len() > SHOWN {
-                shown.push_str(&format!(", and {} more", names.len() - SHOWN));
-            }
-            shown
-        };
-        let f = &self.files;
-        let mut out = Vec::new();
-        if !f.unposed_photographs.is_empty() {
-            out.push(format!(
-                "left out {} photographs under images/ the model does not pose (the \
-                 photogrammetry tool did not register them): {}",
-                f.unposed_photographs.len(),
-                list(&f.unposed_photographs)
-            ));
-        }
-        if !f.annotations_without_photograph.is_empty() {
-            out.push(format!(
-                "left out {} labelme files under annotations/ that belong to no posed \
-                 photograph: {}",
-                f.annotations_without_photograph.len(),
-                list(&f.annotations_without_photograph)
-            ));
-        }
-        if !f.masks_without_photograph.is_empty() {
-            out.push(format!(
-                "left out {} mask images under masks/ that belong to no posed photograph: {}",
-                f.masks_without_photograph.len(),
-                list(&f.masks_without_photograph)
-            ));
-        }
-        if !self.strokes_outside_masks.is_empty() {
-            let names: Vec<String> = self
-                .strokes_outside_masks
-                .iter()
-                .map(|s| format!("{} stroke {}", s.photo, s.stroke))
-                .collect();
-            out.push(format!(
+    /// The line naming the strokes wholly outside their masks, if any, for the terminal.
+    pub fn stroke_line(&self) -> Option<String> {
+        let names: Vec<String> = self
+            .strokes_outside_masks
+            .iter()
+            .map(|s| format!("{} stroke {}", s.photo, s.stroke))
+            .collect();
+        (!names.is_empty()).then(|| {
+            format!(
                 "left out {} strokes that lie wholly outside their photograph's mask: {}",
                 names.len(),
-                list(&names)
-            ));
-        }
-        out
+                shortened(&names)
+            )
+        })
+    }
+}
+
+/// At most eight of `names`, comma-separated, and how many more.
+fn shortened(names: &[String]) -> String {
+    const SHOWN: usize = 8;
+    let mut shown = names
+        .iter()
+        .take(SHOWN)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join(", ");
+    if names.len() > SHOWN {
+        shown.push_str(&format!(", and {} more", names.len() - SHOWN));
+    }
+    shown
+}
+
+impl LeftOut {
+    /// One line per kind of file left out (none when nothing is), for the terminal.
+    pub fn lines(&self) -> Vec<String> {
+        [
+            (
+                &self.unposed_photographs,
+                "photographs under images/ the model does not pose (the photogrammetry tool \
+                 did not register them)",
+            ),
+            (
+                &self.annotations_without_photograph,
+                "labelme files under annotations/ that belong to no posed photograph",
+            ),
+            (
+                &self.masks_without_photograph,
+                "mask images under masks/ that belong to no posed photograph",
+            ),
+        ]
+        .into_iter()
+        .filter(|(names, _)| !names.is_empty())
+        .map(|(names, what)| format!("left out {} {what}: {}", names.len(), shortened(names)))
+        .collect()
     }
 }
 

@@ -7,8 +7,8 @@
 //! Two strokes of one photograph trace the same vein when the vertices of each lie within
 //! `solver.same_vein_px` of the other's polyline in RMS, and none farther than
 //! [`MAX_DISTANCE_TOLERANCES`] times that (pixels): the RMS bears the hand's noise on every
-//! vertex (two tracings with 1.5 px of it lie about 2.1 px apart in RMS, yet one vertex in
-//! twenty lies 5 px off), the bound keeps apart strokes that fork. A stroke joins the first vein
+//! vertex (two tracings with 1.5 px of it differ by 1.5 √2 ≈ 2.1 px in RMS, a single
+//! vertex by more), the bound keeps apart strokes that fork. A stroke joins the first vein
 //! whose first stroke it traces so (greedy, in file order: deterministic); a stroke along
 //! only part of another is kept apart. The merged polyline has the first stroke's vertices,
 //! each averaged with the points at the same share of arc length along the others (each

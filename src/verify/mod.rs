@@ -388,11 +388,13 @@ pub fn verify(
                 .unwrap_or_else(|| format!("photo{index}"));
             write_rgb8_png(&dir.join(format!("{stem}.png")), w, h, &render)?;
         }
+        // The photograph's mask at every pixel centre, once: for the compared pixels and the
+        // alignment alike.
+        let photo_mask = alignment::photo_mask(photo);
         let mask = object_mask(&hit, w as usize, h as usize, |x, y| {
-            photo.in_mask(DVec2::new(x as f64 + 0.5, y as f64 + 0.5))
+            photo_mask.as_ref().is_none_or(|m| m[y * w as usize + x])
         });
         let (comparison, delta_e) = compare(&image.srgb8, &render, w as usize, h as usize, &mask);
-        let photo_mask = alignment::photo_mask(photo);
         let alignment = photo_mask
             .as_ref()
             .map(|m| alignment::measure(&hit, m, w as usize, h as usize));
