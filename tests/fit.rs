@@ -252,6 +252,44 @@ fn the_jacobian_of_a_set_of_several_texture_ids_matches_central_differences() {
         }
         assert!(worst < 1e-6, "{levels:?}: {worst}");
     }
+    // The photographs' pixels too, whose values and their derivatives come in closed form
+    // (no dual numbers): through the blend, the turbulent marble's noise and every field.
+    let dataset = Dataset::load(&data).unwrap();
+    let pixels = tcf::fit::colours::colour_samples(&dataset, 8).unwrap();
+    let positions: Vec<glam::DVec3> = base
+        .control_points
+        .iter()
+        .map(|p| glam::DVec3::from_array(p.position))
+        .collect();
+    let weighting = Weighting::new(&positions, base.order, base.radius, 0);
+    let pixel_weights = weighting.table(&pixels.iter().map(|p| p.position).collect::<Vec<_>>());
+    let mut problem = sine_problem(&obs, layout.clone(), base.clone(), true, None);
+    problem.textures = textures.clone();
+    problem.turbulence_on = true;
+    problem.photometric = Some(tcf::fit::problem::Photometric {
+        samples: &pixels,
+        weights: &pixel_weights,
+        colour1: vec![[0.8, 0.75, 0.7]; 3],
+        colour2: vec![[0.1, 0.15, 0.3], [0.2, 0.1, 0.1], [0.05, 0.3, 0.1]],
+        scale: 0.05,
+        weight: 1.0,
+    });
+    let start = layout.pack(&base);
+    let (r, j) = problem.jacobian(&start);
+    assert!(r.iter().all(|v| v.is_finite()) && r.len() > 3 * pixels.len());
+    let central = |k: usize, h: f64| {
+        let (mut plus, mut minus) = (start.clone(), start.clone());
+        plus[k] += h;
+        minus[k] -= h;
+        (problem.jacobian(&plus).0 - problem.jacobian(&minus).0) / (2.0 * h)
+    };
+    let mut worst: f64 = 0.0;
+    for k in 0..start.len() {
+        let fd = (central(k, 5e-7) * 4.0 - central(k, 1e-6)) / 3.0;
+        let col = j.column(k).amax().max(1e-9);
+        worst = worst.max((fd - j.column(k)).amax() / col);
+    }
+    assert!(worst < 1e-6, "pixels: {worst}");
 }
 
 #[test]

@@ -234,6 +234,93 @@ pub fn local_derivatives(
     out
 }
 
+/// The value at world point `p` and its derivatives by the local attributes (`values`,
+/// indexed by [`index`]), in closed form: all a pixel's colour needs, without the phase
+/// or any gradient across the surface, so without dual numbers. `P′ = S⁻¹ Rᵀ (P − T)`
+/// with `q_i = c_i · (P − T) / s_i` (`c_i` the columns of R), so by the pattern's
+/// `∂v/∂P′` ([`crate::texture::sample`]): `∂v/∂T = −Σ_i ∂v/∂q_i c_i / s_i`,
+/// `∂v/∂s_i = −∂v/∂q_i q_i / s_i` and `∂v/∂r_k = Σ_i ∂v/∂q_i (∂c_i/∂r_k · (P − T)) / s_i`.
+/// The derivatives are zero unless `with_derivatives` (a cost needs the value alone).
+/// Agrees with [`local_derivatives`]' value and `dvalue` to rounding.
+pub fn local_value(
+    blend: Blend,
+    params: &PatternParams,
+    p: DVec3,
+    values: &[f64; LOCAL],
+    turbulence_on: bool,
+    with_derivatives: bool,
+) -> (f64, [f64; LOCAL]) {
+    let a = values;
+    let d = p - DVec3::new(a[index::OFFSET], a[index::OFFSET + 1], a[index::OFFSET + 2]);
+    let (sx, cx) = a[index::ROTATION].sin_cos();
+    let (sy, cy) = a[index::ROTATION + 1].sin_cos();
+    let (sz, cz) = a[index::ROTATION + 2].sin_cos();
+    // Columns of R, in `texture_phase_value`'s order of operations.
+    let c = [
+        DVec3::new(cz * cy, sz * cy, -sy),
+        DVec3::new(cz * sy * sx - sz * cx, sz * sy * sx + cz * cx, cy * sx),
+        DVec3::new(cz * sy * cx + sz * sx, sz * sy * cx - cz * sx, cy * cx),
+    ];
+    let s = [a[index::SCALE], a[index::SCALE + 1], a[index::SCALE + 2]];
+    let dot = |c: DVec3| c.x * d.x + c.y * d.y + c.z * d.z;
+    let q = DVec3::new(dot(c[0]) / s[0], dot(c[1]) / s[1], dot(c[2]) / s[2]);
+    // Without the octaves τ neither moves nor is seen (as `phase_and_value` has it).
+    let tau = if turbulence_on {
+        a[index::TURBULENCE]
+    } else {
+        0.0
+    };
+    let octaves = if turbulence_on { params.octaves } else { 0 };
+    let pattern = PatternParams { octaves, ..*params };
+    let one = |kind: TextureKind| {
+        if with_derivatives {
+            let s = crate::texture::sample(kind, q, tau, &pattern);
+            (s.value, s.value_gradient, s.value_dtau)
+        } else {
+            (
+                crate::texture::value(kind, q, tau, &pattern),
+                DVec3::ZERO,
+                0.0,
+            )
+        }
+    };
+    let (value, dq, dtau) = if let [(kind, _, _)] = blend {
+        one(*kind)
+    } else {
+        let mut sum = (0.0, DVec3::ZERO, 0.0);
+        for &(kind, w, _) in blend.iter().filter(|(_, w, _)| *w != 0.0) {
+            let (v, g, t) = one(kind);
+            sum = (sum.0 + w * v, sum.1 + g * w, sum.2 + w * t);
+        }
+        sum
+    };
+    let mut derivatives = [0.0; LOCAL];
+    if !with_derivatives {
+        return (value, derivatives);
+    }
+    // ∂v/∂q_i / s_i, the weight of column i.
+    let k = [dq.x / s[0], dq.y / s[1], dq.z / s[2]];
+    let offset = -(c[0] * k[0] + c[1] * k[1] + c[2] * k[2]);
+    // ∂c_i/∂r_x, ∂c_i/∂r_y, ∂c_i/∂r_z (c_0 does not turn about x).
+    let by_x = [DVec3::ZERO, c[2], -c[1]];
+    let by_y = [
+        DVec3::new(-cz * sy, -sz * sy, -cy),
+        DVec3::new(cz * cy * sx, sz * cy * sx, -sy * sx),
+        DVec3::new(cz * cy * cx, sz * cy * cx, -sy * cx),
+    ];
+    let by_z = c.map(|c| DVec3::new(-c.y, c.x, 0.0));
+    let turn = |by: &[DVec3; 3]| (0..3).map(|i| k[i] * by[i].dot(d)).sum::<f64>();
+    derivatives[index::OFFSET..index::OFFSET + 3].copy_from_slice(&offset.to_array());
+    derivatives[index::ROTATION] = turn(&by_x);
+    derivatives[index::ROTATION + 1] = turn(&by_y);
+    derivatives[index::ROTATION + 2] = turn(&by_z);
+    for i in 0..3 {
+        derivatives[index::SCALE + i] = -k[i] * [q.x, q.y, q.z][i];
+    }
+    derivatives[index::TURBULENCE] = dtau;
+    (value, derivatives)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -317,5 +404,63 @@ mod tests {
                 "A{a_index}: {chain_gradient} vs {fd_gradient}"
             );
         }
+    }
+
+    #[test]
+    fn the_closed_form_value_agrees_with_the_dual_numbers() {
+        // Every texture alone and blended, turbulence on and off, attributes from far off
+        // the origin to small scales and whole turns: the value and its derivatives by
+        // every local attribute agree with the nested dual numbers' to 1e-12 of the largest
+        // or of 1 (1e-11 with turbulence).
+        use crate::random::uniform;
+        let params = PatternParams::default();
+        let kinds = TextureKind::ALL;
+        let mut blends: Vec<Vec<(TextureKind, f64, DVec3)>> =
+            kinds.iter().map(|&k| vec![(k, 1.0, DVec3::ZERO)]).collect();
+        blends.push(vec![
+            (TextureKind::Marble, 0.7, DVec3::new(0.2, -0.1, 0.3)),
+            (TextureKind::Wood, 0.3, DVec3::new(-0.2, 0.1, -0.3)),
+        ]);
+        blends.push(vec![
+            (TextureKind::Sine, 0.0, DVec3::ZERO),
+            (TextureKind::Stripes, 1.0, DVec3::ZERO),
+        ]);
+        let mut checked = 0;
+        for (b, blend) in blends.iter().enumerate() {
+            for trial in 0..200u64 {
+                let u = |k: u64| uniform(7, b as u64 * 1000 + trial, k);
+                let magnitude = [1e-3, 1.0, 1e3][(trial % 3) as usize];
+                let p = DVec3::new(u(0) - 0.5, u(1) - 0.5, u(2) - 0.5) * magnitude * 4.0;
+                let mut a = [0.0; LOCAL];
+                for i in 0..3 {
+                    a[index::OFFSET + i] = (u(3 + i as u64) - 0.5) * magnitude;
+                    a[index::ROTATION + i] = (u(6 + i as u64) - 0.5) * 4.0 * std::f64::consts::PI;
+                    a[index::SCALE + i] = magnitude * (0.05 + u(9 + i as u64));
+                }
+                a[index::TURBULENCE] = if trial % 5 == 0 { 0.0 } else { u(12) };
+                let gradients = [DVec3::new(0.1, 0.2, -0.3); LOCAL];
+                for turbulence_on in [false, true] {
+                    let dual = local_derivatives(blend, &params, p, &a, &gradients, turbulence_on);
+                    let (value, dvalue) = local_value(blend, &params, p, &a, turbulence_on, true);
+                    let (alone, none) = local_value(blend, &params, p, &a, turbulence_on, false);
+                    assert_eq!(alone, value);
+                    assert_eq!(none, [0.0; LOCAL]);
+                    assert!((value - dual.value).abs() <= 1e-12, "{blend:?} {p} {a:?}");
+                    let size = dual.dvalue.iter().fold(1.0f64, |m, d| m.max(d.abs()));
+                    // The noise's gradient sums terms of both signs at up to 2⁵ times the
+                    // texture's frequency, and the dual numbers sum them with the chain's
+                    // factors inside: their rounding differs by more there.
+                    let tolerance = if turbulence_on { 1e-11 } else { 1e-12 };
+                    for (m, (closed, dual)) in dvalue.iter().zip(&dual.dvalue).enumerate() {
+                        assert!(
+                            (closed - dual).abs() <= tolerance * size,
+                            "{blend:?} A{m}: {closed} vs {dual} at {p} {a:?}"
+                        );
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, blends.len() * 400);
     }
 }

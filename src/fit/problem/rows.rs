@@ -16,7 +16,7 @@ use super::far_field::Correction;
 use super::layout::point_attributes;
 use super::{GeometricProblem, POSITION, Photometric, TIE_WEIGHT, UNDEFINED_RESIDUAL_SCALES};
 use crate::fit::colours::ColourSample;
-use crate::fit::local::{LOCAL, LocalDerivatives, local_derivatives};
+use crate::fit::local::{LOCAL, LocalDerivatives, local_derivatives, local_value};
 use crate::fit::weights::{LogRow, Row, WeightTable, Weighting};
 /// Residual blocks of one sample or stroke: residuals, the parameter columns their
 /// Jacobian touches, its rows over those columns (row-major) and the block's robust cost.
@@ -28,13 +28,12 @@ pub(super) struct Rows {
     pub(super) cost: f64,
 }
 
-/// The derivatives of a sample's phase, phase gradient (world frame, per mesh unit) and
-/// texture value with respect to one parameter.
+/// The derivatives of a sample's phase and phase gradient (world frame, per mesh unit)
+/// with respect to one parameter.
 #[derive(Debug, Clone, Copy, Default)]
 struct Column {
     phase: f64,
     gradient: DVec3,
-    value: f64,
 }
 
 /// The weight tables a stage evaluates with: the observations' own, or rebuilt from the
@@ -82,7 +81,7 @@ impl GeometricProblem<'_> {
         }
     }
 
-    /// The derivatives of φ, ∇φ and v at a sample (local derivatives `l`, weight row
+    /// The derivatives of φ and ∇φ at a sample (local derivatives `l`, weight row
     /// `row`, and `log` from a moving table when positions are fitted) with respect to
     /// every parameter of every point of the row, point by point.
     fn columns(
@@ -110,36 +109,31 @@ impl GeometricProblem<'_> {
         let mut out = vec![Column::default(); points.len() * per_point];
         for (e, (&j, (&w, &gw))) in points.iter().zip(w.iter().zip(gw)).enumerate() {
             let j = j as usize;
-            // ∂φ, ∂∇φ, ∂v of this point's position: Σ over attributes of their derivatives
+            // ∂φ and ∂∇φ of this point's position: Σ over attributes of their derivatives
             // times b = A_j − A (module docs).
             let position = moving.as_ref().map(|(log, a, mean, gamma)| {
-                let (mut phase, mut gradient, mut value) = (0.0, DVec3::ZERO, 0.0);
+                let (mut phase, mut gradient) = (0.0, DVec3::ZERO);
                 for m in 0..LOCAL {
                     let b = attributes[j][m] - a[m];
                     phase += l.dphase[m] * b;
                     gradient += l.dphase_gradient[m] * b;
-                    value += l.dvalue[m] * b;
                 }
                 let (grad_u, hessian_u) = (log.0[e], log.1[e]);
                 if held {
                     // ∇φ moves with the attributes only: −w b·∂∇φ/∂A ∇ln fᵀ.
-                    return (phase, value, grad_u, DMat3::ZERO, gradient);
+                    return (phase, grad_u, DMat3::ZERO, gradient);
                 }
                 let lead = gradient + (grad_u - *mean) * phase - *gamma;
-                (phase, value, grad_u, hessian_u, lead)
+                (phase, grad_u, hessian_u, lead)
             });
             for k in 0..per_point {
                 let local = self.layout.local(k);
                 out[e * per_point + k] = if local >= POSITION {
                     let c = local - POSITION;
-                    position.map_or(
-                        Column::default(),
-                        |(phase, value, grad_u, hessian, lead)| Column {
-                            phase: -w * phase * grad_u[c],
-                            gradient: -(lead * grad_u[c] + hessian.col(c) * phase) * w,
-                            value: -w * value * grad_u[c],
-                        },
-                    )
+                    position.map_or(Column::default(), |(phase, grad_u, hessian, lead)| Column {
+                        phase: -w * phase * grad_u[c],
+                        gradient: -(lead * grad_u[c] + hessian.col(c) * phase) * w,
+                    })
                 } else {
                     let f = factors[j * per_point + k];
                     let a = &attributes[j];
@@ -149,8 +143,46 @@ impl GeometricProblem<'_> {
                         phase: w * phase,
                         gradient: self.layout.chain(k, a, f, &l.dphase_gradient) * w
                             + through_weights,
-                        value: w * self.layout.chain(k, a, f, &l.dvalue),
                     }
+                };
+            }
+        }
+        out
+    }
+
+    /// The derivatives of the texture value v at a sample (weight row `row`, and `log` from
+    /// a moving table when positions are fitted; `dvalue` its derivatives by the local
+    /// attributes) by every parameter of every point of the row, point by point: as
+    /// [`Self::columns`]' value, `w_j ∂v/∂A` chained to the parameter, and for a
+    /// position `−w_j (∂v/∂A · (A_j − A)) ∇ln f_j`.
+    fn value_columns(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        factors: &[f64],
+        row: Row,
+        log: Option<LogRow>,
+        dvalue: &[f64; LOCAL],
+    ) -> Vec<f64> {
+        let (points, w, _) = row;
+        let per_point = self.layout.per_point();
+        let mean = log.map(|_| self.values_at(attributes, row, None));
+        let mut out = vec![0.0; points.len() * per_point];
+        for (e, (&j, &w)) in points.iter().zip(w).enumerate() {
+            let point = &attributes[j as usize];
+            let along = log.zip(mean.as_ref()).map(|(log, a)| {
+                let value = (0..LOCAL).fold(0.0, |v, m| v + dvalue[m] * (point[m] - a[m]));
+                (value, log.0[e])
+            });
+            for (k, out) in out[e * per_point..(e + 1) * per_point]
+                .iter_mut()
+                .enumerate()
+            {
+                let local = self.layout.local(k);
+                *out = if local >= POSITION {
+                    along.map_or(0.0, |(value, grad_u)| -w * value * grad_u[local - POSITION])
+                } else {
+                    let f = factors[j as usize * per_point + k];
+                    w * self.layout.chain(k, point, f, dvalue)
                 };
             }
         }
@@ -165,8 +197,34 @@ impl GeometricProblem<'_> {
         row: Row,
         correction: Correction,
     ) -> ([f64; LOCAL], [DVec3; LOCAL]) {
+        self.interpolate_with(
+            attributes,
+            row,
+            correction,
+            !self.settings.exact_phase_gradient,
+        )
+    }
+
+    /// The local attributes at a sample whose weight row is `row`, without their
+    /// gradients: all a value needs.
+    fn values_at(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        row: Row,
+        correction: Correction,
+    ) -> [f64; LOCAL] {
+        self.interpolate_with(attributes, row, correction, true).0
+    }
+
+    /// [`Self::interpolate`], the gradients left at zero (or the correction's) if `held`.
+    fn interpolate_with(
+        &self,
+        attributes: &[[f64; LOCAL]],
+        row: Row,
+        correction: Correction,
+        held: bool,
+    ) -> ([f64; LOCAL], [DVec3; LOCAL]) {
         let (points, w, gw) = row;
-        let held = !self.settings.exact_phase_gradient;
         let (mut a, mut ga) = match correction {
             None => ([0.0; LOCAL], [DVec3::ZERO; LOCAL]),
             Some((values, gradients)) => (*values, gradients.copied().unwrap_or_default()),
@@ -449,17 +507,20 @@ impl GeometricProblem<'_> {
                     .enumerate()
                     .map(|(i, sample)| {
                         let row = table.row(i);
-                        let l = self.evaluate(
-                            &attributes,
+                        let a = self.values_at(&attributes, row, self.pixel_correction(i));
+                        let (blend, ids) = self.textures.blend(row, true);
+                        let (value, dvalue) = local_value(
+                            &blend[..ids],
+                            &self.params,
                             sample.position,
-                            row,
-                            self.pixel_correction(i),
+                            &a,
+                            self.turbulence_on,
                             with_jacobian,
                         );
                         let log = table.log_row(i);
                         let columns = with_jacobian
-                            .then(|| self.columns(&attributes, &factors, row, log, &l));
-                        self.pixel_rows(photometric, sample, (row, log), &l, columns)
+                            .then(|| self.value_columns(&attributes, &factors, row, log, &dvalue));
+                        self.pixel_rows(photometric, sample, (row, log), value, columns)
                     }),
             );
         }
@@ -514,17 +575,18 @@ impl GeometricProblem<'_> {
         blocks
     }
 
-    /// The residual block of one pixel of `photometric`, from the local derivatives `l` at its
-    /// surface point (weight row `row`, and `ln f`'s derivatives when positions move), with
-    /// its Jacobian if given the `columns`. A position moves the palette's weights too:
+    /// The residual block of one pixel of `photometric`, from the texture value `value` at
+    /// its surface point (weight row `row`, and `ln f`'s derivatives when positions move),
+    /// with its Jacobian if given the value's derivatives by the row's parameters,
+    /// `columns` ([`Self::value_columns`]). A position moves the palette's weights too:
     /// `∂C/∂c_j = −w_j (C_j − C) ∇ln f_j`.
     fn pixel_rows(
         &self,
         photometric: &Photometric,
         sample: &ColourSample,
         (row, log): (Row, Option<LogRow>),
-        l: &LocalDerivatives,
-        columns: Option<Vec<Column>>,
+        value: f64,
+        columns: Option<Vec<f64>>,
     ) -> Rows {
         let (points, w, _) = row;
         let (mut c1, mut c2) = ([0.0; 3], [0.0; 3]);
@@ -536,7 +598,7 @@ impl GeometricProblem<'_> {
         }
         let f = sample.shading;
         let r: [f64; 3] =
-            std::array::from_fn(|c| f * (c1[c] + l.value * (c2[c] - c1[c])) - sample.observed[c]);
+            std::array::from_fn(|c| f * (c1[c] + value * (c2[c] - c1[c])) - sample.observed[c]);
         let scale2 = photometric.scale * photometric.scale;
         let (rho, drho) = self
             .settings
@@ -567,7 +629,7 @@ impl GeometricProblem<'_> {
                 for c in 0..3 {
                     let dc1 = palette_shift * (photometric.colour1[j][c] - c1[c]);
                     let dc2 = palette_shift * (photometric.colour2[j][c] - c2[c]);
-                    let d = (1.0 - l.value) * dc1 + l.value * dc2 + (c2[c] - c1[c]) * column.value;
+                    let d = (1.0 - value) * dc1 + value * dc2 + (c2[c] - c1[c]) * column;
                     jacobian[c * width + i] = root * f * d;
                 }
             }
