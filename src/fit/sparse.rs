@@ -65,15 +65,32 @@ impl BlockSparse {
     /// # Panics
     /// If a group's columns name a point past `points`.
     pub fn normal_matrix(groups: &[RowGroup], points: usize, size: usize) -> Self {
-        let mut matrix = Self::pattern(groups, points, size);
-        let run = groups.len().div_ceil(SUM_PARTS).max(1);
-        let parts: Vec<Vec<f64>> = groups
-            .par_chunks(run)
+        // Many groups see the same columns (neighbouring samples the same points): sorted
+        // by their columns (stably, so the order depends on the groups alone), each run of
+        // one set of columns is summed into one local matrix and scattered once.
+        let mut order: Vec<usize> = (0..groups.len())
+            .filter(|&i| !groups[i].0.is_empty())
+            .collect();
+        order.par_sort_by(|&a, &b| groups[a].0.cmp(groups[b].0));
+        let mut runs: Vec<std::ops::Range<usize>> = Vec::new();
+        for (k, &i) in order.iter().enumerate() {
+            match runs.last_mut() {
+                Some(run) if groups[order[run.start]].0 == groups[i].0 => run.end = k + 1,
+                _ => runs.push(k..k + 1),
+            }
+        }
+        let sets = runs.iter().map(|run| groups[order[run.start]].0);
+        let mut matrix = Self::pattern(sets, points, size);
+        let per_part = runs.len().div_ceil(SUM_PARTS).max(1);
+        let parts: Vec<Vec<f64>> = runs
+            .par_chunks(per_part)
             .map(|chunk| {
                 let mut sum = vec![0.0; matrix.values.len()];
-                let (mut slots, mut local_h) = (Vec::new(), Vec::new());
-                for &(columns, jacobian) in chunk {
-                    matrix.add_group(&mut sum, (&mut slots, &mut local_h), columns, jacobian);
+                let mut scratch = (Vec::new(), Vec::new());
+                for run in chunk {
+                    let columns = groups[order[run.start]].0;
+                    let jacobians = order[run.clone()].iter().map(|&i| groups[i].1);
+                    matrix.add_run(&mut sum, &mut scratch, columns, jacobians);
                 }
                 sum
             })
@@ -88,15 +105,11 @@ impl BlockSparse {
         matrix
     }
 
-    /// The blocks some group sees, all zero.
-    fn pattern(groups: &[RowGroup], points: usize, size: usize) -> Self {
+    /// The blocks the groups of columns `sets` see, all zero.
+    fn pattern<'c>(sets: impl Iterator<Item = &'c [usize]>, points: usize, size: usize) -> Self {
         assert!(size > 0, "blocks of no parameters");
-        // Many groups see the same points (neighbouring samples): pairs from each distinct
-        // set once.
-        let sets: HashSet<Vec<u32>> = groups
-            .par_iter()
-            .filter(|(columns, _)| !columns.is_empty())
-            .map(|(columns, _)| {
+        let sets: HashSet<Vec<u32>> = sets
+            .map(|columns| {
                 let mut set = group_points(columns, size).0;
                 set.sort_unstable();
                 set
@@ -136,19 +149,16 @@ impl BlockSparse {
             .map(|k| range.start + k)
     }
 
-    /// Adds one group's `J_Gᵀ J_G` into `values` (laid out as `self.values`); `slots` and
-    /// `local_h` are scratch space.
-    fn add_group(
+    /// Adds `Σ J_Gᵀ J_G` over groups of the same `columns` (their Jacobians `jacobians`)
+    /// into `values` (laid out as `self.values`); `slots` and `local_h` are scratch space.
+    fn add_run<'g>(
         &self,
         values: &mut [f64],
-        (slots, local_h): (&mut Vec<usize>, &mut Vec<f64>),
+        (slots, local_h): &mut (Vec<usize>, Vec<f64>),
         columns: &[usize],
-        jacobian: &[f64],
+        jacobians: impl Iterator<Item = &'g [f64]>,
     ) {
         let width = columns.len();
-        if width == 0 {
-            return;
-        }
         let (points, local) = group_points(columns, self.size);
         let g = points.len();
         slots.clear();
@@ -160,28 +170,23 @@ impl BlockSparse {
                 );
             }
         }
-        // The group's own J_Gᵀ J_G first, in contiguous rows (vectorised), then added into
-        // the blocks once, however many rows the group has.
-        let rows = jacobian.len() / width;
-        if rows == 1 {
-            return self.scatter(values, slots, &local, columns, g, |a, b| {
-                jacobian[a] * jacobian[b]
-            });
-        }
+        // The run's own Σ J_Gᵀ J_G first, its upper triangle in contiguous rows
+        // (vectorised), then added into the blocks once, however many rows it has.
         local_h.clear();
         local_h.resize(width * width, 0.0);
-        for row in jacobian.chunks_exact(width) {
-            for (&ja, target) in row.iter().zip(local_h.chunks_exact_mut(width)) {
+        for row in jacobians.flat_map(|j| j.chunks_exact(width)) {
+            for (a, &ja) in row.iter().enumerate() {
                 if ja == 0.0 {
                     continue;
                 }
-                for (t, &jb) in target.iter_mut().zip(row) {
+                let target = &mut local_h[a * width + a..(a + 1) * width];
+                for (t, &jb) in target.iter_mut().zip(&row[a..]) {
                     *t += ja * jb;
                 }
             }
         }
         self.scatter(values, slots, &local, columns, g, |a, b| {
-            local_h[a * width + b]
+            local_h[a.min(b) * width + a.max(b)]
         });
     }
 

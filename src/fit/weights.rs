@@ -21,8 +21,8 @@ use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
-/// A sparse table of weights: per sample the control points kept, their weights and
-/// weight gradients (per mesh unit).
+/// A sparse table of weights: per sample the control points kept (in index order), their
+/// weights and weight gradients (per mesh unit).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct WeightTable {
     offsets: Vec<usize>,
@@ -186,6 +186,9 @@ impl Weighting {
                 let mut items: Vec<u32> = found.iter().map(|r| r.item).collect();
                 let next = (items.len() > self.nearest).then(|| items[self.nearest]);
                 items.truncate(self.nearest);
+                // In index order, as every row of all weights is: neighbouring samples
+                // then hold the same points in the same order.
+                items.sort_unstable();
                 (items, next)
             }
         };
@@ -460,6 +463,7 @@ mod tests {
         for i in 0..samples.len() {
             let (kept, w, _) = t.row(i);
             assert_eq!(kept.len(), 16);
+            assert!(kept.windows(2).all(|pair| pair[0] < pair[1]), "{kept:?}");
             // The true weight left out is within the bound.
             let left: f64 = (0..200)
                 .filter(|j| !kept.contains(&(*j as u32)))

@@ -215,12 +215,13 @@ impl GeometricProblem<'_> {
         let mut r = DVector::zeros(m);
         let mut j = DMatrix::zeros(m, self.layout.len());
         let mut row = 0;
+        let mut values = Vec::new();
         for b in &blocks {
-            let width = b.columns.len();
             for (k, value) in b.residuals.iter().enumerate() {
                 r[row] = *value;
-                for (c, &column) in b.columns.iter().enumerate() {
-                    j[(row, column)] = b.jacobian[k * width + c];
+                b.jacobian_row(k, &mut values);
+                for (&column, v) in b.columns.iter().zip(&values) {
+                    j[(row, column)] = *v;
                 }
                 row += 1;
             }
@@ -348,8 +349,8 @@ impl NormalEquations for GeometricProblem<'_> {
         let residuals = blocks.iter().map(|b| b.residuals.len()).sum();
         let gradient = ordered_sum(&blocks, p, |g, b| {
             let width = b.columns.len();
-            for (k, r) in b.residuals.iter().enumerate() {
-                let row = &b.jacobian[k * width..(k + 1) * width];
+            let rows = b.normal_rows().chunks_exact(width.max(1));
+            for (r, row) in b.gradient_weights().iter().zip(rows) {
                 for (&c, j) in b.columns.iter().zip(row) {
                     g[c] += j * r;
                 }
@@ -360,7 +361,7 @@ impl NormalEquations for GeometricProblem<'_> {
             // together), for sparse Cholesky steps.
             let groups: Vec<RowGroup> = blocks
                 .iter()
-                .map(|b| (b.columns.as_slice(), b.jacobian.as_slice()))
+                .map(|b| (b.columns.as_slice(), b.normal_rows()))
                 .collect();
             let size = self.layout.per_point();
             let matrix = BlockSparse::normal_matrix(&groups, p / size, size);
@@ -376,8 +377,7 @@ impl NormalEquations for GeometricProblem<'_> {
         // columns it touches, added into place, in a fixed order (see `ordered_sum`).
         let hessian = ordered_sum(&blocks, p * p, |h, b| {
             let width = b.columns.len();
-            for k in 0..b.residuals.len() {
-                let row = &b.jacobian[k * width..(k + 1) * width];
+            for row in b.normal_rows().chunks_exact(width.max(1)) {
                 for (a, &ca) in b.columns.iter().enumerate() {
                     let ja = row[a];
                     if ja == 0.0 {

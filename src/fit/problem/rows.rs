@@ -24,8 +24,40 @@ use crate::fit::weights::{LogRow, Row, WeightTable, Weighting};
 pub(super) struct Rows {
     pub(super) residuals: Vec<f64>,
     pub(super) columns: Vec<usize>,
+    /// One row per residual; or, where the block's Jacobian is rank one
+    /// (`shares` not empty), its one row `g`.
     pub(super) jacobian: Vec<f64>,
+    /// Of a rank-one Jacobian `J = u gᵀ`, the unit vector u, one share per residual: then
+    /// `JᵀJ = g gᵀ` and `Jᵀr = (u · r) g`, a third of the work for a pixel's three
+    /// colours.
+    pub(super) shares: Vec<f64>,
     pub(super) cost: f64,
+}
+
+impl Rows {
+    /// Rows whose `JᵀJ` is the block's: the Jacobian's own, or a rank-one block's `g`.
+    pub(super) fn normal_rows(&self) -> &[f64] {
+        &self.jacobian
+    }
+
+    /// Per row of [`Self::normal_rows`], what the residuals weigh it by in `Jᵀr`.
+    pub(super) fn gradient_weights(&self) -> std::borrow::Cow<'_, [f64]> {
+        if self.shares.is_empty() {
+            return std::borrow::Cow::Borrowed(&self.residuals);
+        }
+        let along = self.shares.iter().zip(&self.residuals).map(|(u, r)| u * r);
+        std::borrow::Cow::Owned(vec![along.sum()])
+    }
+
+    /// Residual k's Jacobian row over the block's columns, into `out`.
+    pub(super) fn jacobian_row(&self, k: usize, out: &mut Vec<f64>) {
+        let width = self.columns.len();
+        out.clear();
+        match self.shares.get(k) {
+            Some(u) => out.extend(self.jacobian.iter().map(|g| u * g)),
+            None => out.extend_from_slice(&self.jacobian[k * width..(k + 1) * width]),
+        }
+    }
 }
 
 /// The derivatives of a sample's phase and phase gradient (world frame, per mesh unit)
@@ -537,6 +569,7 @@ impl GeometricProblem<'_> {
                         Vec::new()
                     },
                     cost: 0.5 * r * r,
+                    ..Rows::default()
                 });
             }
         }
@@ -568,6 +601,7 @@ impl GeometricProblem<'_> {
                             Vec::new()
                         },
                         cost: 0.5 * r * r,
+                        ..Rows::default()
                     });
                 }
             }
@@ -610,31 +644,42 @@ impl GeometricProblem<'_> {
             cost: 0.5 * photometric.weight * rho,
             ..Rows::default()
         };
-        if let Some(columns) = columns {
-            let per_point = self.layout.per_point();
-            let width = columns.len();
-            rows.columns = columns_of(points, per_point);
-            let mut jacobian = vec![0.0; 3 * width];
-            for (i, column) in columns.iter().enumerate() {
-                let (e, local) = (i / per_point, self.layout.local(i % per_point));
-                // ∂(w_j)/∂c_j's share of the palette: −w_j ∇ln f_j times the colours'
-                // departure from their interpolation.
-                let palette_shift = match log {
-                    Some((gradients, _)) if local >= POSITION => {
-                        -w[e] * gradients[e][local - POSITION]
-                    }
-                    _ => 0.0,
-                };
-                let j = points[e] as usize;
-                for c in 0..3 {
-                    let dc1 = palette_shift * (photometric.colour1[j][c] - c1[c]);
-                    let dc2 = palette_shift * (photometric.colour2[j][c] - c2[c]);
-                    let d = (1.0 - value) * dc1 + value * dc2 + (c2[c] - c1[c]) * column;
-                    jacobian[c * width + i] = root * f * d;
-                }
-            }
-            rows.jacobian = jacobian;
+        let Some(columns) = columns else {
+            return rows;
+        };
+        let per_point = self.layout.per_point();
+        rows.columns = columns_of(points, per_point);
+        if log.is_none() {
+            // The palette's weights are fixed: row c is `root f (C2 − C1)_c ∂v/∂θ`.
+            let a: [f64; 3] = std::array::from_fn(|c| root * f * (c2[c] - c1[c]));
+            let norm = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+            rows.shares = if norm > 0.0 {
+                a.iter().map(|v| v / norm).collect()
+            } else {
+                vec![1.0, 0.0, 0.0]
+            };
+            rows.jacobian = columns.iter().map(|d| norm * d).collect();
+            return rows;
         }
+        let width = columns.len();
+        let mut jacobian = vec![0.0; 3 * width];
+        for (i, column) in columns.iter().enumerate() {
+            let (e, local) = (i / per_point, self.layout.local(i % per_point));
+            // ∂(w_j)/∂c_j's share of the palette: −w_j ∇ln f_j times the colours'
+            // departure from their interpolation.
+            let palette_shift = match log {
+                Some((gradients, _)) if local >= POSITION => -w[e] * gradients[e][local - POSITION],
+                _ => 0.0,
+            };
+            let j = points[e] as usize;
+            for c in 0..3 {
+                let dc1 = palette_shift * (photometric.colour1[j][c] - c1[c]);
+                let dc2 = palette_shift * (photometric.colour2[j][c] - c2[c]);
+                let d = (1.0 - value) * dc1 + value * dc2 + (c2[c] - c1[c]) * column;
+                jacobian[c * width + i] = root * f * d;
+            }
+        }
+        rows.jacobian = jacobian;
         rows
     }
 }
