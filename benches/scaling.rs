@@ -145,6 +145,7 @@ fn linearisation(c: &mut Criterion) {
             nearest: 0,
             ties: Vec::new(),
             far_field: None,
+            normal_plan: Default::default(),
         };
         let x: DVector<f64> = start;
         group.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {

@@ -66,6 +66,7 @@ fn sine_problem<'a>(
         nearest: 0,
         ties: Vec::new(),
         far_field: None,
+        normal_plan: Default::default(),
     }
 }
 
@@ -169,6 +170,14 @@ fn the_jacobian_matches_central_differences() {
         });
         let (r, j) = problem.jacobian(&start);
         assert_eq!(r.len(), 3 * pixels.len());
+        // The normal equations are the Jacobian's, a pixel's rank-one rows included.
+        let normal = tcf::fit::lm::NormalEquations::linearise(&problem, &start).unwrap();
+        let (jtr, jtj) = (j.transpose() * &r, j.transpose() * &j);
+        assert!((&normal.gradient - &jtr).amax() <= 1e-12 * jtr.amax());
+        let tcf::fit::lm::Curvature::Dense(hessian) = &normal.hessian else {
+            panic!("a dense problem")
+        };
+        assert!((hessian - &jtj).amax() <= 1e-12 * jtj.amax());
         let h = 1e-6;
         let mut worst: f64 = 0.0;
         for k in 0..start.len() {

@@ -326,6 +326,7 @@ impl<'d> FitContext<'d> {
             nearest: self.solver().nearest as usize,
             ties: self.ties.clone(),
             far_field: None,
+            normal_plan: Default::default(),
         }
     }
 
@@ -381,6 +382,12 @@ impl<'d> FitContext<'d> {
         solver.cost_tolerance = cost_tolerance.max(settings.tolerance);
         solver.gradient_tolerance = settings.tolerance;
         solver.step_tolerance = settings.tolerance;
+        // A pixel's colour follows the texture's sine, and past the loss's bend the
+        // Gauss–Newton curvature overstates the cost's: at 300 control points the pixel
+        // stage's steps gained 1.9 times their prediction for tens of iterations on end.
+        // The strokes' stages are not extended: on a winding drum it sent one seed in
+        // five into another basin.
+        solver.extend_steps = problem.photometric.is_some();
         let m = minimise(problem, start, solver, settings.max_iterations)
             .map_err(|e| Error::Failed(format!("the {name} stage failed: {e}")))?;
         let summary = StageSummary {

@@ -9,7 +9,8 @@
 //! than a singular system). A step is
 //! taken when the actual cost reduction is a positive share ρ of the predicted one; λ then
 //! shrinks by `max(⅓, 1 − (2ρ − 1)³)` (Nielsen 1999), otherwise it grows by ν, ν doubling
-//! on each refusal. Directions the residuals cannot see have zero gradient, so they never
+//! on each refusal. Where asked ([`LevenbergMarquardt::extend_steps`]), a step that gained
+//! more than [`EXTEND_ABOVE`] of its prediction is doubled while the cost keeps falling. Directions the residuals cannot see have zero gradient, so they never
 //! move, and parameters they barely see (a diagonal of H below [`HOLD_BELOW`] of the
 //! largest) are held: the gauge holds without priors.
 //!
@@ -161,6 +162,9 @@ pub struct LevenbergMarquardt {
     pub step_tolerance: f64,
     /// Starting damping λ, relative to Marquardt's scaling.
     pub initial_damping: f64,
+    /// Whether an accepted step that gained more than [`EXTEND_ABOVE`] of its prediction
+    /// is doubled while the cost keeps falling (at most [`EXTENSIONS`] times).
+    pub extend_steps: bool,
     lambda: f64,
     nu: f64,
     cost: f64,
@@ -182,6 +186,7 @@ impl Default for LevenbergMarquardt {
             gradient_tolerance: 1e-10,
             step_tolerance: 1e-10,
             initial_damping: 1e-3,
+            extend_steps: false,
             lambda: 1e-3,
             nu: 2.0,
             cost: f64::INFINITY,
@@ -223,6 +228,11 @@ const SCALING_FLOOR: f64 = 1e-12;
 /// A parameter whose diagonal of H is below this share of the largest is held: the data
 /// say nothing about it that rounding would not swamp.
 pub const HOLD_BELOW: f64 = 1e-10;
+/// An accepted step whose actual reduction is more than this share of the predicted one
+/// is extended: doubled while the cost keeps falling, at most [`EXTENSIONS`] times.
+const EXTEND_ABOVE: f64 = 1.5;
+/// Doublings of a step at most.
+const EXTENSIONS: usize = 3;
 /// Refused steps in one iteration before giving up.
 const MAX_REFUSALS: usize = 40;
 
@@ -321,6 +331,25 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
             if cost.is_finite() && predicted > 0.0 && rho > 0.0 {
                 self.lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 self.nu = 2.0;
+                let (mut candidate, mut cost, mut step) = (candidate, cost, step);
+                if self.extend_steps && rho > EXTEND_ABOVE {
+                    // The cost fell faster than the model said: the model's curvature is
+                    // too high along the step (a robust loss past its bend, a texture's
+                    // nonlinear pixels), so go on along it while the cost keeps falling.
+                    for _ in 0..EXTENSIONS {
+                        let longer = &step * 2.0;
+                        let further = &x + &longer;
+                        let clock = std::time::Instant::now();
+                        let further_cost = problem.problem("cost", |p| p.cost(&further))?;
+                        self.profile.residuals_seconds += clock.elapsed().as_secs_f64();
+                        self.profile.cost_evaluations += 1;
+                        // Not lower, or not a number: stop there.
+                        if further_cost.partial_cmp(&cost) != Some(std::cmp::Ordering::Less) {
+                            break;
+                        }
+                        (candidate, cost, step) = (further, further_cost, longer);
+                    }
+                }
                 let reduction = (lin.cost - cost) / lin.cost;
                 let small_step =
                     step.norm() <= self.step_tolerance * (x.norm() + self.step_tolerance);
@@ -506,6 +535,58 @@ mod tests {
             );
             assert!((product.x[2] - 2.0).abs() < 1e-9);
         }
+    }
+
+    /// `½ |x − target|²` whose normal equations say the curvature is ten times what it is,
+    /// as a robust loss past its bend has it: every Gauss–Newton step goes a tenth of the
+    /// way.
+    struct TooCurved(DVector<f64>);
+
+    impl NormalEquations for TooCurved {
+        fn cost(&self, x: &DVector<f64>) -> Result<f64, Error> {
+            Ok(0.5 * (x - &self.0).norm_squared())
+        }
+        fn linearise(&self, x: &DVector<f64>) -> Result<Linearisation, Error> {
+            let n = x.len();
+            Ok(Linearisation {
+                cost: self.cost(x)?,
+                residuals: n,
+                gradient: x - &self.0,
+                hessian: Curvature::Dense(DMatrix::identity(n, n) * 10.0),
+                evaluation_seconds: None,
+            })
+        }
+    }
+
+    #[test]
+    fn steps_that_gain_more_than_predicted_are_extended() {
+        // A tenth of the way per iteration would leave 0.9³⁰ ≈ 4 % of the distance at the
+        // cap of 30; doubled three times, each step goes 80 % of the way.
+        let target = DVector::from_vec(vec![1.0, -2.0, 3.0]);
+        let m = minimise(
+            TooCurved(target.clone()),
+            DVector::zeros(3),
+            LevenbergMarquardt {
+                extend_steps: true,
+                ..LevenbergMarquardt::default()
+            },
+            30,
+        )
+        .unwrap();
+        assert!(m.termination.converged() && m.iterations <= 20, "{m:?}");
+        assert!((&m.x - &target).amax() < 1e-9, "{}", m.x);
+        assert!(m.history.windows(2).all(|w| w[1] <= w[0]), "monotone");
+        assert!(m.profile.cost_evaluations > 3 * m.profile.linearisations);
+        // Not extended, it stops at the cap.
+        let plain = minimise(
+            TooCurved(target.clone()),
+            DVector::zeros(3),
+            LevenbergMarquardt::default(),
+            30,
+        )
+        .unwrap();
+        assert_eq!(plain.termination, Termination::IterationCap);
+        assert!((&plain.x - &target).amax() > 1e-3, "{}", plain.x);
     }
 
     #[test]

@@ -114,6 +114,7 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         nearest: solver.nearest as usize,
         ties: Vec::new(),
         far_field: None,
+        normal_plan: Default::default(),
     }
     .with_far_field();
     let x = problem.start.clone();

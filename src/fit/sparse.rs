@@ -9,9 +9,10 @@
 //! only meet their neighbours.
 
 use std::collections::HashSet;
+use std::sync::{Arc, OnceLock};
 
 use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::Llt;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{MatMut, Side};
 use rayon::prelude::*;
@@ -27,7 +28,7 @@ const SUM_PARTS: usize = 4;
 
 /// A symmetric matrix of `points × points` blocks of `size × size`, only the blocks that
 /// can be nonzero stored.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct BlockSparse {
     size: usize,
     /// Block row `i`'s blocks are `starts[i]..starts[i + 1]`.
@@ -36,6 +37,9 @@ pub struct BlockSparse {
     neighbours: Vec<u32>,
     /// The blocks, `size × size` row-major each, in the order of `neighbours`.
     values: Vec<f64>,
+    /// The symbolic Cholesky factorisation of the pattern, shared by the matrices of one
+    /// pattern (`None` inside where faer could not make it).
+    symbolic: Arc<OnceLock<Option<SymbolicLlt<usize>>>>,
 }
 
 /// The control points of a group's columns (distinct, in order of first appearance) and
@@ -59,15 +63,51 @@ fn group_points(columns: &[usize], size: usize) -> (Vec<u32>, Vec<usize>) {
     (points, local)
 }
 
-impl BlockSparse {
-    /// `JᵀJ` of the row groups, for `points` control points of `size` parameters each.
+/// Matrices are equal when their blocks are, whatever either has factorised.
+impl PartialEq for BlockSparse {
+    fn eq(&self, other: &Self) -> bool {
+        (self.size, &self.starts, &self.neighbours, &self.values)
+            == (other.size, &other.starts, &other.neighbours, &other.values)
+    }
+}
+
+/// How the row groups' `JᵀJ` is summed into blocks, which depends on their columns alone:
+/// the groups sorted by their columns (stably, so the order depends on the groups alone),
+/// the runs of one set of columns (neighbouring samples see the same points; each run is
+/// summed into one local matrix and scattered once) and the blocks they see. A problem
+/// whose groups keep their columns from one linearisation to the next plans once.
+#[derive(Debug, Clone)]
+pub struct NormalPlan {
+    /// The groups with columns, in order of their columns.
+    order: Vec<usize>,
+    /// Runs of `order` over the same columns.
+    runs: Vec<std::ops::Range<usize>>,
+    /// The blocks, all zero.
+    pattern: BlockSparse,
+    /// What the plan was made for: the groups, their columns in all, and a hash of them.
+    signature: (usize, usize, u64),
+}
+
+/// The groups' count, their columns in all, and a hash of every group's columns (FNV-1a
+/// over the column indices): equal for groups over the same columns in the same order.
+fn signature(groups: &[RowGroup]) -> (usize, usize, u64) {
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut columns = 0;
+    for (c, _) in groups {
+        columns += c.len();
+        for &column in c.iter().chain(std::iter::once(&usize::MAX)) {
+            hash = (hash ^ column as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    (groups.len(), columns, hash)
+}
+
+impl NormalPlan {
+    /// The plan of `groups`, for `points` control points of `size` parameters each.
     ///
     /// # Panics
     /// If a group's columns name a point past `points`.
-    pub fn normal_matrix(groups: &[RowGroup], points: usize, size: usize) -> Self {
-        // Many groups see the same columns (neighbouring samples the same points): sorted
-        // by their columns (stably, so the order depends on the groups alone), each run of
-        // one set of columns is summed into one local matrix and scattered once.
+    pub fn new(groups: &[RowGroup], points: usize, size: usize) -> Self {
         let mut order: Vec<usize> = (0..groups.len())
             .filter(|&i| !groups[i].0.is_empty())
             .collect();
@@ -80,16 +120,34 @@ impl BlockSparse {
             }
         }
         let sets = runs.iter().map(|run| groups[order[run.start]].0);
-        let mut matrix = Self::pattern(sets, points, size);
-        let per_part = runs.len().div_ceil(SUM_PARTS).max(1);
-        let parts: Vec<Vec<f64>> = runs
+        let pattern = BlockSparse::pattern(sets, points, size);
+        Self {
+            order,
+            runs,
+            pattern,
+            signature: signature(groups),
+        }
+    }
+
+    /// Whether the plan serves `groups`: the same columns in the same order as the groups
+    /// it was made for (by count and hash).
+    pub fn serves(&self, groups: &[RowGroup]) -> bool {
+        signature(groups) == self.signature
+    }
+
+    /// `JᵀJ` of `groups`, which the plan must serve ([`Self::serves`]).
+    pub fn normal_matrix(&self, groups: &[RowGroup]) -> BlockSparse {
+        let mut matrix = self.pattern.clone();
+        let per_part = self.runs.len().div_ceil(SUM_PARTS).max(1);
+        let parts: Vec<Vec<f64>> = self
+            .runs
             .par_chunks(per_part)
             .map(|chunk| {
                 let mut sum = vec![0.0; matrix.values.len()];
                 let mut scratch = (Vec::new(), Vec::new());
                 for run in chunk {
-                    let columns = groups[order[run.start]].0;
-                    let jacobians = order[run.clone()].iter().map(|&i| groups[i].1);
+                    let columns = groups[self.order[run.start]].0;
+                    let jacobians = self.order[run.clone()].iter().map(|&i| groups[i].1);
                     matrix.add_run(&mut sum, &mut scratch, columns, jacobians);
                 }
                 sum
@@ -103,6 +161,16 @@ impl BlockSparse {
                 .for_each(|(t, v)| *t += v);
         }
         matrix
+    }
+}
+
+impl BlockSparse {
+    /// `JᵀJ` of the row groups, for `points` control points of `size` parameters each.
+    ///
+    /// # Panics
+    /// If a group's columns name a point past `points`.
+    pub fn normal_matrix(groups: &[RowGroup], points: usize, size: usize) -> Self {
+        NormalPlan::new(groups, points, size).normal_matrix(groups)
     }
 
     /// The blocks the groups of columns `sets` see, all zero.
@@ -137,6 +205,7 @@ impl BlockSparse {
             starts,
             neighbours,
             values,
+            symbolic: Arc::default(),
         }
     }
 
@@ -291,11 +360,14 @@ impl BlockSparse {
     }
 
     /// The sparse Cholesky factor of `self + diag(shift)`, `held` rows and columns replaced
-    /// by the identity's.
+    /// by the identity's. The pattern is every stored block's whatever is held (held
+    /// entries are zeros), so its symbolic factorisation (the fill-reducing ordering and
+    /// the factor's structure) is made once per pattern and shared by every matrix of it.
     fn factor(&self, shift: &[f64], held: &[bool]) -> Option<Llt<usize, f64>> {
         let n = self.len();
         assert!(shift.len() == n && held.len() == n, "lengths");
         let (size, s2) = (self.size, self.size * self.size);
+        let diagonal = |r: usize, value: f64| if held[r] { 1.0 } else { value + shift[r] };
         let mut entries = Vec::with_capacity(self.values.len() / 2 + n);
         for i in 0..self.starts.len() - 1 {
             for k in self.starts[i]..self.starts[i + 1] {
@@ -307,28 +379,29 @@ impl BlockSparse {
                 for a in 0..size {
                     let r = i * size + a;
                     for c in (j * size..(j + 1) * size).filter(|&c| c <= r) {
-                        if held[r] || held[c] {
-                            continue;
-                        }
-                        let mut val = block[a * size + c - j * size];
-                        if r == c {
-                            val += shift[r];
-                        }
-                        entries.push(Triplet::new(r, c, val));
+                        let value = block[a * size + c - j * size];
+                        let value = match (r == c, held[r] || held[c]) {
+                            (true, _) => diagonal(r, value),
+                            (false, true) => 0.0,
+                            (false, false) => value,
+                        };
+                        entries.push(Triplet::new(r, c, value));
                     }
                 }
             }
-        }
-        entries.extend((0..n).filter(|&i| held[i]).map(|i| Triplet::new(i, i, 1.0)));
-        // A point no group sees has no diagonal block: its diagonal is the shift alone.
-        for i in 0..self.starts.len() - 1 {
+            // A point no group sees has no diagonal block: its diagonal is the shift alone.
             if self.slot(i as u32, i as u32).is_none() {
-                let free = (i * size..(i + 1) * size).filter(|&r| !held[r]);
-                entries.extend(free.map(|r| Triplet::new(r, r, shift[r])));
+                entries.extend(
+                    (i * size..(i + 1) * size).map(|r| Triplet::new(r, r, diagonal(r, 0.0))),
+                );
             }
         }
         let matrix = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries).ok()?;
-        matrix.sp_cholesky(Side::Lower).ok()
+        let symbolic = self
+            .symbolic
+            .get_or_init(|| SymbolicLlt::try_new(matrix.symbolic(), Side::Lower).ok())
+            .clone()?;
+        Llt::try_new_with_symbolic(symbolic, matrix.as_ref(), Side::Lower).ok()
     }
 
     /// `self · v`, block row by block row (in parallel; each row summed in a fixed order).
@@ -449,6 +522,26 @@ mod tests {
                 assert!((value - h[(r, c)]).abs() < 1e-12, "({r}, {c})");
             }
         }
+        // A plan serves the groups it was made for, with new Jacobians, and no others.
+        let plan = NormalPlan::new(&views, 7, 3);
+        let doubled: Vec<Vec<f64>> = groups
+            .iter()
+            .map(|(_, j)| j.iter().map(|v| 2.0 * v).collect())
+            .collect();
+        let again: Vec<RowGroup> = groups
+            .iter()
+            .zip(&doubled)
+            .map(|((c, _), j)| (c.as_slice(), j.as_slice()))
+            .collect();
+        assert!(plan.serves(&again));
+        assert_eq!(
+            plan.normal_matrix(&again),
+            BlockSparse::normal_matrix(&again, 7, 3)
+        );
+        let fewer = &views[..views.len() - 1];
+        let mut other = views.clone();
+        other.swap(0, 1);
+        assert!(!plan.serves(fewer) && !plan.serves(&other));
     }
 
     #[test]

@@ -42,7 +42,7 @@ use super::colours::ColourSample;
 use super::lm::{Curvature, Linearisation, NormalEquations};
 use super::local::LOCAL;
 use super::observations::Observations;
-use super::sparse::{BlockSparse, RowGroup};
+use super::sparse::{BlockSparse, NormalPlan, RowGroup};
 use super::weights::WeightTable;
 
 pub use far_field::FarField;
@@ -164,6 +164,10 @@ pub struct GeometricProblem<'a> {
     /// What the K nearest control points leave out at each sample, held through the stage
     /// ([`GeometricProblem::with_far_field`]; `None`: the K nearest alone, renormalised).
     pub far_field: Option<FarField>,
+    /// How the block-sparse `JᵀJ` is summed, planned at the first linearisation and kept
+    /// while the residuals see the same parameters (empty to start with:
+    /// `Default::default()`).
+    pub normal_plan: std::sync::OnceLock<NormalPlan>,
 }
 
 /// Weight of the ties between coincident control points, per squared radian, squared
@@ -198,6 +202,7 @@ impl GeometricProblem<'_> {
             nearest: self.nearest,
             ties: of_j(&self.ties),
             far_field: None,
+            normal_plan: Default::default(),
         }
     }
 
@@ -364,7 +369,14 @@ impl NormalEquations for GeometricProblem<'_> {
                 .map(|b| (b.columns.as_slice(), b.normal_rows()))
                 .collect();
             let size = self.layout.per_point();
-            let matrix = BlockSparse::normal_matrix(&groups, p / size, size);
+            let plan = self
+                .normal_plan
+                .get_or_init(|| NormalPlan::new(&groups, p / size, size));
+            let matrix = if plan.serves(&groups) {
+                plan.normal_matrix(&groups)
+            } else {
+                BlockSparse::normal_matrix(&groups, p / size, size)
+            };
             return Ok(Linearisation {
                 cost,
                 residuals,
