@@ -6,7 +6,9 @@
 //! [`BlockSparse`] stores those blocks row by row (both triangles, block columns sorted) and
 //! solves the damped normal equations by a sparse Cholesky factorisation: forming it costs
 //! one pass over the Jacobian, and the factor's fill stays small, since control points
-//! only meet their neighbours.
+//! only meet their neighbours. What depends on the residuals' columns alone (which blocks
+//! exist, how the row groups fall into runs of equal columns, the symbolic factorisation)
+//! is made once per stage ([`NormalPlan`]) and kept while the columns stay.
 
 use std::collections::HashSet;
 use std::sync::{Arc, OnceLock};

@@ -184,9 +184,8 @@ impl GeometricProblem<'_> {
 
     /// The derivatives of the texture value v at a sample (weight row `row`, and `log` from
     /// a moving table when positions are fitted; `dvalue` its derivatives by the local
-    /// attributes) by every parameter of every point of the row, point by point: as
-    /// [`Self::columns`]' value, `w_j ∂v/∂A` chained to the parameter, and for a
-    /// position `−w_j (∂v/∂A · (A_j − A)) ∇ln f_j`.
+    /// attributes) by every parameter of every point of the row, point by point: `w_j ∂v/∂A`
+    /// chained to the parameter, and for a position `−w_j (∂v/∂A · (A_j − A)) ∇ln f_j`.
     fn value_columns(
         &self,
         attributes: &[[f64; LOCAL]],
