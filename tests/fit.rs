@@ -242,23 +242,11 @@ fn the_jacobian_of_a_set_of_several_texture_ids_matches_central_differences() {
             blended += usize::from(scratch.weights().iter().all(|w| *w > 0.1));
         }
         assert!(blended > 20, "{blended}");
-        let (r, j) = problem.jacobian(&start);
+        let (r, _) = problem.jacobian(&start);
         assert!(r.iter().all(|v| v.is_finite()) && r.len() > 100);
-        // Central differences at h and h/2, Richardson-extrapolated (error O(h⁴)): wood's
-        // rings turn some samples' vein direction nearly into the view, where the residual
-        // bends too sharply for plain differences.
-        let central = |k: usize, h: f64| {
-            let (mut plus, mut minus) = (start.clone(), start.clone());
-            plus[k] += h;
-            minus[k] -= h;
-            (problem.jacobian(&plus).0 - problem.jacobian(&minus).0) / (2.0 * h)
-        };
-        let mut worst: f64 = 0.0;
-        for k in 0..start.len() {
-            let fd = (central(k, 5e-7) * 4.0 - central(k, 1e-6)) / 3.0;
-            let col = j.column(k).amax().max(1e-9);
-            worst = worst.max((fd - j.column(k)).amax() / col);
-        }
+        // Wood's rings turn some samples' vein direction nearly into the view, where the
+        // residual bends too sharply for plain differences.
+        let worst = richardson_worst(&problem, &start);
         assert!(worst < 1e-6, "{levels:?}: {worst}");
     }
     // The photographs' pixels too, whose values and their derivatives come in closed form
@@ -284,8 +272,17 @@ fn the_jacobian_of_a_set_of_several_texture_ids_matches_central_differences() {
         weight: 1.0,
     });
     let start = layout.pack(&base);
-    let (r, j) = problem.jacobian(&start);
+    let (r, _) = problem.jacobian(&start);
     assert!(r.iter().all(|v| v.is_finite()) && r.len() > 3 * pixels.len());
+    let worst = richardson_worst(&problem, &start);
+    assert!(worst < 1e-6, "pixels: {worst}");
+}
+
+/// The largest difference between `problem`'s Jacobian at `start` and central differences
+/// at h and h/2, Richardson-extrapolated (error O(h⁴)), relative to each column's largest
+/// entry (or 1e-9).
+fn richardson_worst(problem: &GeometricProblem, start: &nalgebra::DVector<f64>) -> f64 {
+    let (_, j) = problem.jacobian(start);
     let central = |k: usize, h: f64| {
         let (mut plus, mut minus) = (start.clone(), start.clone());
         plus[k] += h;
@@ -298,7 +295,7 @@ fn the_jacobian_of_a_set_of_several_texture_ids_matches_central_differences() {
         let col = j.column(k).amax().max(1e-9);
         worst = worst.max((fd - j.column(k)).amax() / col);
     }
-    assert!(worst < 1e-6, "pixels: {worst}");
+    worst
 }
 
 #[test]
@@ -345,18 +342,7 @@ fn the_scales_along_the_veins_of_turbulent_marble_follow_the_scale_across_them()
         problem.turbulence_on = true;
         let (r, j) = problem.jacobian(&start);
         assert!(r.iter().all(|v| v.is_finite()) && r.len() > 100);
-        let central = |k: usize, h: f64| {
-            let (mut plus, mut minus) = (start.clone(), start.clone());
-            plus[k] += h;
-            minus[k] -= h;
-            (problem.jacobian(&plus).0 - problem.jacobian(&minus).0) / (2.0 * h)
-        };
-        let mut worst: f64 = 0.0;
-        for k in 0..start.len() {
-            let fd = (central(k, 5e-7) * 4.0 - central(k, 1e-6)) / 3.0;
-            let col = j.column(k).amax().max(1e-9);
-            worst = worst.max((fd - j.column(k)).amax() / col);
-        }
+        let worst = richardson_worst(&problem, &start);
         assert!(worst < 1e-6, "{levels:?}: {worst}");
         // Against every scale a parameter of its own: the followed column is the sum of
         // the three, and the noise makes the along-vein two matter.
