@@ -448,14 +448,20 @@ mod tests {
             ],
             vec![[0, 1, 2], [1, 3, 2]],
         );
+        ColouredMesh::of(&mesh, &sine(0.3))
+    }
+
+    /// One sine control point at the origin, `scale_x` across its veins.
+    fn sine(scale_x: f64) -> Tcf {
         let set = ControlSet::from_json(
-            r#"{"version": 1, "control_points": [{"position": [0, 0, 0], "texture": "sine",
-                "scale": [0.3, 1, 1], "colour1": [0.9, 0.8, 0.7], "colour2": [0.1, 0.2, 0.3]}]}"#,
+            &format!(
+                r#"{{"version": 1, "control_points": [{{"position": [0, 0, 0], "texture": "sine",
+                    "scale": [{scale_x}, 1, 1], "colour1": [0.9, 0.8, 0.7], "colour2": [0.1, 0.2, 0.3]}}]}}"#
+            ),
             std::path::Path::new("set"),
         )
         .unwrap();
-        let tcf = Tcf::new(&set, crate::texture::PatternParams::default());
-        ColouredMesh::of(&mesh, &tcf)
+        Tcf::new(&set, crate::texture::PatternParams::default())
     }
 
     #[test]
@@ -504,13 +510,7 @@ mod tests {
             vec![DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::new(1.0, 1.0, 0.2)],
             vec![[0, 1, 2], [1, 3, 2]],
         );
-        let set = ControlSet::from_json(
-            r#"{"version": 1, "control_points": [{"position": [0, 0, 0], "texture": "sine",
-                "scale": [0.1, 1, 1], "colour1": [0.9, 0.8, 0.7], "colour2": [0.1, 0.2, 0.3]}]}"#,
-            std::path::Path::new("set"),
-        )
-        .unwrap();
-        let tcf = Tcf::new(&set, crate::texture::PatternParams::default());
+        let tcf = sine(0.1);
         // Two triangles: a 2 × 2 grid of 32-texel cells.
         let atlas = Atlas::bake(&mesh, &tcf, 64);
         assert_eq!(Atlas::cell_px(64, 2), 32);
@@ -559,14 +559,7 @@ mod tests {
                    f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n";
         let mesh = crate::io::obj::parse(obj.as_bytes(), std::path::Path::new("m.obj")).unwrap();
         assert!(mesh.texture_coordinates.is_some());
-        let set = ControlSet::from_json(
-            r#"{"version": 1, "control_points": [{"position": [0, 0, 0], "texture": "sine",
-                "rotation": [0, 0, 0], "scale": [0.25, 1, 1],
-                "colour1": [0.9, 0.8, 0.7], "colour2": [0.1, 0.2, 0.3]}]}"#,
-            std::path::Path::new("set"),
-        )
-        .unwrap();
-        let tcf = Tcf::new(&set, crate::texture::PatternParams::default());
+        let tcf = sine(0.25);
         let atlas = Atlas::bake_uv(&mesh, &tcf, 32).unwrap();
         let mut scratch = Scratch::default();
         // Texel (x, y) shows the surface point (u, 1 − v) of its centre: here (x, 1 − y).

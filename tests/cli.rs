@@ -270,17 +270,19 @@ fn export_writes_the_texture_on_the_mesh_as_glb_and_ply() {
     let out = dir.path().join("out");
     let dataset = examples().join("drum-marble");
     let controls = dataset.join("truth.json");
-    let o = run(
-        &[
+    let export = |controls: &Path, out: &Path, more: &[&str]| {
+        let mut args = vec![
             "export",
             "--controls",
             controls.to_str().unwrap(),
             dataset.to_str().unwrap(),
             "-o",
             out.to_str().unwrap(),
-        ],
-        None,
-    );
+        ];
+        args.extend_from_slice(more);
+        run(&args, None)
+    };
+    let o = export(&controls, &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let glb = std::fs::read(out.join("textured.glb")).unwrap();
     assert_eq!(&glb[..4], b"glTF");
@@ -323,22 +325,7 @@ fn export_writes_the_texture_on_the_mesh_as_glb_and_ply() {
     }
     // A baked texture: an embedded PNG and texture coordinates.
     let baked = dir.path().join("baked");
-    let args = |size: &str, out: &Path| {
-        run(
-            &[
-                "export",
-                "--controls",
-                controls.to_str().unwrap(),
-                dataset.to_str().unwrap(),
-                "-o",
-                out.to_str().unwrap(),
-                "--texture-size",
-                size,
-            ],
-            None,
-        )
-    };
-    let o = args("512", &baked);
+    let o = export(&controls, &baked, &["--texture-size", "512"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let glb = std::fs::read(baked.join("textured.glb")).unwrap();
     let json_length = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
@@ -355,7 +342,7 @@ fn export_writes_the_texture_on_the_mesh_as_glb_and_ply() {
         ("64", "at least 264 texels"),
     ] {
         let out = dir.path().join(format!("size{size}"));
-        let o = args(size, &out);
+        let o = export(&controls, &out, &["--texture-size", size]);
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{stderr}");
         assert!(
@@ -371,17 +358,7 @@ fn export_writes_the_texture_on_the_mesh_as_glb_and_ply() {
         "{\"version\": 1, \"control_points\": 3}",
     );
     let none = dir.path().join("none");
-    let o = run(
-        &[
-            "export",
-            "--controls",
-            bad.to_str().unwrap(),
-            dataset.to_str().unwrap(),
-            "-o",
-            none.to_str().unwrap(),
-        ],
-        None,
-    );
+    let o = export(&bad, &none, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("bad.json"));
     assert!(!none.exists());

@@ -352,15 +352,7 @@ impl NormalEquations for GeometricProblem<'_> {
         let p = self.layout.len();
         let cost: f64 = blocks.iter().map(|b| b.cost).sum();
         let residuals = blocks.iter().map(|b| b.residuals.len()).sum();
-        let gradient = ordered_sum(&blocks, p, |g, b| {
-            let width = b.columns.len();
-            let rows = b.normal_rows().chunks_exact(width.max(1));
-            for (r, row) in b.gradient_weights().iter().zip(rows) {
-                for (&c, j) in b.columns.iter().zip(row) {
-                    g[c] += j * r;
-                }
-            }
-        });
+        let gradient = ordered_sum(&blocks, p, |g, b| b.add_gradient(g));
         if p > DENSE_PARAMETERS {
             // JᵀJ block-sparse (a block per pair of control points some residual sees
             // together), for sparse Cholesky steps.

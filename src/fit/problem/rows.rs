@@ -40,13 +40,23 @@ impl Rows {
         &self.jacobian
     }
 
-    /// Per row of [`Self::normal_rows`], what the residuals weigh it by in `Jᵀr`.
-    pub(super) fn gradient_weights(&self) -> std::borrow::Cow<'_, [f64]> {
+    /// Adds the block's `Jᵀr` into `g` (indexed by parameter): row by row, or for a
+    /// rank-one block `(u · r) g` at once.
+    pub(super) fn add_gradient(&self, g: &mut [f64]) {
+        let width = self.columns.len().max(1);
+        let mut add = |r: f64, row: &[f64]| {
+            for (&c, j) in self.columns.iter().zip(row) {
+                g[c] += j * r;
+            }
+        };
         if self.shares.is_empty() {
-            return std::borrow::Cow::Borrowed(&self.residuals);
+            for (&r, row) in self.residuals.iter().zip(self.jacobian.chunks_exact(width)) {
+                add(r, row);
+            }
+        } else {
+            let along = self.shares.iter().zip(&self.residuals).map(|(u, r)| u * r);
+            add(along.sum(), &self.jacobian);
         }
-        let along = self.shares.iter().zip(&self.residuals).map(|(u, r)| u * r);
-        std::borrow::Cow::Owned(vec![along.sum()])
     }
 
     /// Residual k's Jacobian row over the block's columns, into `out`.
