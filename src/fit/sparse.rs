@@ -65,6 +65,10 @@ fn group_points(columns: &[usize], size: usize) -> (Vec<u32>, Vec<usize>) {
     (points, local)
 }
 
+/// Working space of [`BlockSparse::add_run`]: block slots of a group's point pairs, each
+/// entry's place in the values, and the group's local `JᵀJ`.
+type RunScratch = (Vec<usize>, Vec<usize>, Vec<f64>);
+
 /// Matrices are equal when their blocks are, whatever either has factorised.
 impl PartialEq for BlockSparse {
     fn eq(&self, other: &Self) -> bool {
@@ -146,7 +150,7 @@ impl NormalPlan {
             .par_chunks(per_part)
             .map(|chunk| {
                 let mut sum = vec![0.0; matrix.values.len()];
-                let mut scratch = (Vec::new(), Vec::new());
+                let mut scratch = RunScratch::default();
                 for run in chunk {
                     let columns = groups[self.order[run.start]].0;
                     let jacobians = self.order[run.clone()].iter().map(|&i| groups[i].1);
@@ -221,17 +225,17 @@ impl BlockSparse {
     }
 
     /// Adds `Σ J_Gᵀ J_G` over groups of the same `columns` (their Jacobians `jacobians`)
-    /// into `values` (laid out as `self.values`); `slots` and `local_h` are scratch space.
+    /// into `values` (laid out as `self.values`); `scratch` is working space.
     fn add_run<'g>(
         &self,
         values: &mut [f64],
-        (slots, local_h): &mut (Vec<usize>, Vec<f64>),
+        (slots, targets, local_h): &mut RunScratch,
         columns: &[usize],
         jacobians: impl Iterator<Item = &'g [f64]>,
     ) {
         let width = columns.len();
         let (points, local) = group_points(columns, self.size);
-        let g = points.len();
+        let (g, s2) = (points.len(), self.size * self.size);
         slots.clear();
         for &a in &points {
             for &b in &points {
@@ -241,8 +245,17 @@ impl BlockSparse {
                 );
             }
         }
+        // Where entry (a, b) goes, less a's row within its block: for each of the
+        // group's points as a's, b's block and b's column within it.
+        let within: Vec<usize> = columns.iter().map(|c| c % self.size).collect();
+        targets.clear();
+        for pa in 0..g {
+            let row = &slots[pa * g..(pa + 1) * g];
+            targets.extend(local.iter().zip(&within).map(|(&pb, &k)| row[pb] * s2 + k));
+        }
         // The run's own Σ J_Gᵀ J_G first, its upper triangle in contiguous rows
-        // (vectorised), then added into the blocks once, however many rows it has.
+        // (vectorised), then mirrored and added into the blocks once, however many rows
+        // it has.
         local_h.clear();
         local_h.resize(width * width, 0.0);
         for row in jacobians.flat_map(|j| j.chunks_exact(width)) {
@@ -256,27 +269,17 @@ impl BlockSparse {
                 }
             }
         }
-        self.scatter(values, slots, &local, columns, g, |a, b| {
-            local_h[a.min(b) * width + a.max(b)]
-        });
-    }
-
-    /// Adds `entry(a, b)` for every pair of a group's columns into the blocks.
-    fn scatter(
-        &self,
-        values: &mut [f64],
-        slots: &[usize],
-        local: &[usize],
-        columns: &[usize],
-        g: usize,
-        entry: impl Fn(usize, usize) -> f64,
-    ) {
-        let (size, s2) = (self.size, self.size * self.size);
-        for (a, (&pa, &ca)) in local.iter().zip(columns).enumerate() {
-            let slots = &slots[pa * g..(pa + 1) * g];
-            let base = (ca % size) * size;
-            for (b, (&pb, &cb)) in local.iter().zip(columns).enumerate() {
-                values[slots[pb] * s2 + base + cb % size] += entry(a, b);
+        for a in 1..width {
+            for b in 0..a {
+                local_h[a * width + b] = local_h[b * width + a];
+            }
+        }
+        for (a, (&pa, &k)) in local.iter().zip(&within).enumerate() {
+            let targets = &targets[pa * width..(pa + 1) * width];
+            let sums = &local_h[a * width..(a + 1) * width];
+            let base = k * self.size;
+            for (&t, &v) in targets.iter().zip(sums) {
+                values[t + base] += v;
             }
         }
     }
