@@ -96,3 +96,36 @@ fn a_fit_says_whether_it_explains_its_data() {
     assert!(stderr.contains("does not explain its data"), "{stderr}");
     assert!(dir.path().join("strict/controls.json").is_file());
 }
+
+#[test]
+fn a_fit_of_the_rotations_alone_is_judged_on_the_pixels_too() {
+    // The palette is not fitted, so no colour stage runs; the pixel stage compared the
+    // photographs all the same, and the verdict asks them with the palette that fits them.
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        SINE,
+        r#"{"fit": ["rotation"], "annotations": {"jitter_px": 0.3, "max_strokes": 30}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (o, summary) = fit(&data, &dir.path().join("right"), false);
+    let verdict = &summary["verdict"];
+    assert_eq!(verdict["explained"], true, "{verdict}");
+    let right = verdict["colour"]["variance_explained"].as_f64();
+    assert!(right.is_some_and(|v| v > 0.9), "{verdict}");
+    assert!(o.status.success());
+
+    // The strokes moved onto the next photograph: the veins miss the photographs'.
+    let annotations = data.join("annotations");
+    let read = |i: usize| std::fs::read(annotations.join(format!("view{i}.json"))).unwrap();
+    let files = [read(0), read(1), read(2)];
+    for (i, file) in files.iter().enumerate() {
+        std::fs::write(annotations.join(format!("view{}.json", (i + 1) % 3)), file).unwrap();
+    }
+    let (_, summary) = fit(&data, &dir.path().join("wrong"), false);
+    let verdict = &summary["verdict"];
+    assert_eq!(verdict["explained"], false, "{verdict}");
+    let wrong = verdict["colour"]["variance_explained"].as_f64();
+    assert!(wrong.is_some_and(|v| v < 0.5), "{verdict}");
+}

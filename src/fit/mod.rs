@@ -138,6 +138,8 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     let (photos, levels) = fit.stroke_residuals(&state.free, &state.set);
     if (fit.has(FitField::Colour1) || fit.has(FitField::Colour2)) && !control.interrupted() {
         state = Colours.run(fit, state)?;
+    } else if !control.interrupted() {
+        state.colour_explained = stages::colours::geometry_against_pixels(fit, &state);
     }
     let verdict = verdict::judge(
         fit.points(),

@@ -106,7 +106,9 @@ pub struct Verdict {
     pub vertex_distance_px: Option<f64>,
     /// The limit on it, pixels: [`VERTEX_LIMIT_SCALES`] × `solver.level_scale_px`.
     pub vertex_limit_px: f64,
-    /// The photographs' colours against the fitted texture (`null`: colours not fitted).
+    /// The photographs' colours against the fitted texture: with the fitted palette, or
+    /// where the palette is not fitted, with the one that fits the pixel stage's pixels
+    /// best (`null`: colours not fitted and no pixel stage).
     pub colour: Option<ColourExplained>,
     /// The limit on the colour variance explained ([`MIN_COLOUR_VARIANCE_EXPLAINED`]).
     pub min_colour_variance_explained: f64,

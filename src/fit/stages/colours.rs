@@ -18,6 +18,7 @@ use crate::tcf::{Scratch, Tcf};
 use super::{FitState, Stage};
 use crate::fit::colours::{ColourSample, linear_palette, solve_colours, srgb_sigma};
 use crate::fit::context::FitContext;
+use crate::fit::stages::pixels::closed_form_palette;
 use crate::fit::summary::{StageSummary, Unobservable};
 use crate::fit::verdict::{ColourExplained, RegionColour};
 
@@ -107,6 +108,26 @@ impl Stage for Colours {
         });
         Ok(state)
     }
+}
+
+/// The verdict's colours where the palette is not fitted but the pixel stage compared
+/// the photographs: its pixels against the fitted geometry drawn with the palette that
+/// fits them best in closed form (the one the pixel stage held), so that veins which miss
+/// the photographs' are named whatever colours the start had. `None` where no pixel was
+/// compared.
+pub fn geometry_against_pixels(fit: &FitContext<'_>, state: &FitState) -> Option<ColourExplained> {
+    let samples = &state.pixels.as_ref()?.samples;
+    if samples.is_empty() {
+        return None;
+    }
+    let pattern = fit.project().pattern;
+    let palette = closed_form_palette(fit, samples, &state.set, pattern);
+    let mut set = state.set.clone();
+    for (j, p) in set.control_points.iter_mut().enumerate() {
+        p.colour1 = rgb_linear_to_srgb(palette.colour1[j]);
+        p.colour2 = rgb_linear_to_srgb(palette.colour2[j]);
+    }
+    Some(colour_explained(&Tcf::new(&set, pattern), samples))
 }
 
 /// The pixels `samples` against the fitted set `tcf`: the residuals `observed − f ·
