@@ -2,17 +2,18 @@
 """How a whole fit's time grows with control points and with strokes: runs
 scripts/many_points.py at every N of --points (N sine control points on a sphere, 12
 photographs, the 16 nearest, smoothness 1) and scripts/many_strokes.py at every N of
---strokes (the bundled drum's 60 strokes drawn again until there are about N), fits each
-series' log-log exponent by least squares and writes, into OUT:
+--strokes (the bundled drum's 60 strokes drawn again until there are about N; the
+tracings of one vein merged, as by default, and counted apart, `same_vein_px` 0), fits
+each series' log-log exponent by least squares and writes, into OUT:
 
   scaling_fit_points.csv, .svg   wall time and median axis error against control points
-  scaling_fit_strokes.csv, .svg  wall time and median axis error against strokes drawn
+  scaling_fit_strokes.csv, .svg  the same against strokes drawn, merged and apart
 
 Usage: scripts/fit_scaling.py [--points 10,30,100,300,1000,2000]
                               [--strokes 60,300,1000,3000,10000] [--out docs/study]
 
-Run it on an otherwise idle machine: about 25 minutes on two cores, most of it the two
-largest point counts. Standard library only, besides the release build of tcf.
+An empty list skips its study. Run it on an otherwise idle machine: about 35 minutes on
+two cores, most of it the two largest point counts and the 10 000 strokes counted apart. Standard library only, besides the release build of tcf.
 """
 import argparse
 import csv
@@ -43,25 +44,29 @@ def points_fit(n):
     return float(m.group(1)), float(m.group(2))
 
 
-def strokes_fit(n):
-    """(strokes drawn, seconds, median axis error in degrees) of the drum at about n strokes."""
-    out = run("many_strokes.py", "--strokes", n, "--work", WORK / f"strokes-{n}")
+def strokes_fit(n, solver):
+    """(strokes drawn, seconds, median axis error in degrees) of the drum at about n strokes,
+    with `solver` merged into project.json's solver."""
+    out = run("many_strokes.py", "--strokes", n, "--work", WORK / f"strokes-{n}", "--solver", solver)
     drawn = re.search(r"\((\d+) drawn (\d+) times", out)
     m = re.search(r"time ([\d.]+) s, .* median axis error ([\d.]+) deg", out)
     return int(drawn.group(1)) * int(drawn.group(2)), float(m.group(1)), float(m.group(2))
 
 
-def write(name, xlabel, title, rows, out):
-    """rows: (x, seconds, median axis error)."""
+def write(name, xlabel, title, series, out):
+    """series: {label: [(x, seconds, median axis error)]}, every series at the same x."""
     with open(out / f"scaling_fit_{name}.csv", "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow([xlabel.split()[-1], "fit (s)", "median axis error (deg)"])
-        writer.writerows([x, f"{t:.4g}", f"{e:.3g}"] for x, t, e in rows)
-    data = {"whole fit": [(x, t) for x, t, _ in rows]}
-    slopes = {"whole fit": exponent(data["whole fit"])}
+        writer.writerow([xlabel.split()[-1]] + [f"{label}: {what}" for label in series
+                                                 for what in ("fit (s)", "median axis error (deg)")])
+        for i, (x, *_) in enumerate(next(iter(series.values()))):
+            writer.writerow([x] + [f"{v:.4g}" for rows in series.values() for v in rows[i][1:]])
+    data = {label: [(x, t) for x, t, _ in rows] for label, rows in series.items()}
+    slopes = {label: exponent(rows) for label, rows in data.items()}
     plot(title, xlabel, data, slopes, 1, out / f"scaling_fit_{name}.svg")
-    print(f"{name}: time ∝ {xlabel.split()[-1]}^{slopes['whole fit']:.2f}; " +
-          ", ".join(f"{x}: {t:.1f} s, {e:.2f}°" for x, t, e in rows), flush=True)
+    for label, rows in series.items():
+        print(f"{name}, {label}: time ∝ {xlabel.split()[-1]}^{slopes[label]:.2f}; " +
+              ", ".join(f"{x}: {t:.1f} s, {e:.2f}°" for x, t, e in rows), flush=True)
 
 
 def main():
@@ -73,12 +78,14 @@ def main():
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.strokes:
-        rows = [strokes_fit(int(n)) for n in args.strokes.split(",")]
-        write("strokes", "strokes drawn S", "Whole fit of the drum against strokes", rows, out)
+        variants = {"tracings of a vein merged": "{}", "counted apart": '{"same_vein_px": 0}'}
+        series = {label: [strokes_fit(int(n), solver) for n in args.strokes.split(",")]
+                  for label, solver in variants.items()}
+        write("strokes", "strokes drawn S", "Whole fit of the drum against strokes", series, out)
     if args.points:
         rows = [(int(n), *points_fit(int(n))) for n in args.points.split(",")]
         write("points", "control points N", "Whole fit against control points (12 photographs)",
-              rows, out)
+              {"whole fit": rows}, out)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ where each variant is a smoothness_weight ("none" for 0), --nearest a comma-sepa
 list of K (0: every control point's weight, exactly), each fitted with every variant on
 the same dataset, --strokes the most strokes per photograph, and --colour-budget sets
 solver.max_colour_samples (0: every 4th pixel whatever the photographs' size; without it,
-tcf's default). Takes 13-16 minutes per variant at 1000 points on two cores (the pixel
+tcf's default). Takes about 5 minutes per variant at 1000 points on two cores (the pixel
 stage is most of it). Standard library only, besides the release build of tcf.
 """
 import argparse

@@ -40,6 +40,10 @@ pub const MIN_COLOUR_VARIANCE_EXPLAINED: f64 = 0.5;
 /// named as disagreeing.
 const NAMED_UNEXPLAINED_SHARE: f64 = 0.5;
 
+/// Control points whose colours fail each get a sentence of their own up to this many;
+/// beyond it one sentence counts them and lists this many.
+const NAMED_REGIONS_APART: usize = 5;
+
 /// Strokes a control point needs (strokes it weighs on most) to be named.
 const NAMED_MIN_STROKES: usize = 2;
 
@@ -60,13 +64,18 @@ pub struct ColourExplained {
     pub regions: Vec<RegionColour>,
 }
 
-/// [`ColourExplained`] over the pixels where one control point weighs most.
+/// [`ColourExplained`] over the pixels where one control point weighs most, with those of
+/// its nearest neighbours where it has fewer than [`MIN_REGION_PIXELS`] of its own.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RegionColour {
     /// The control point.
     pub control_point: usize,
     /// Pixels compared.
     pub pixels: usize,
+    /// Control points whose pixels these are: the point itself and, where it has fewer
+    /// than [`MIN_REGION_PIXELS`], its nearest neighbours until there are as many.
+    #[serde(default = "one")]
+    pub points: usize,
     /// Share of these pixels' colour variance (about their own mean) the texture explains.
     pub variance_explained: f64,
     /// Their colour variance per pixel over the whole object's: a region with little to
@@ -82,7 +91,13 @@ impl RegionColour {
     }
 }
 
-/// Pixels a control point's region needs to be judged on its own.
+/// A region of one control point, in summaries written before regions were pooled.
+fn one() -> usize {
+    1
+}
+
+/// Pixels a control point's region needs to be judged on its own; a point with fewer is
+/// judged with its nearest neighbours' pixels added.
 pub const MIN_REGION_PIXELS: usize = 200;
 
 /// Colour variance per pixel, as a share of the whole object's, a region needs to be
@@ -106,16 +121,16 @@ pub struct Verdict {
     pub vertex_distance_px: Option<f64>,
     /// The limit on it, pixels: [`VERTEX_LIMIT_SCALES`] × `solver.level_scale_px`.
     pub vertex_limit_px: f64,
-    /// The photographs' colours against the fitted texture: with the fitted palette, or
-    /// where the palette is not fitted, with the one that fits the pixel stage's pixels
-    /// best (`null`: colours not fitted and no pixel stage).
+    /// The photographs' colours against the fitted texture, as written (`null`: colours
+    /// not fitted and no pixel stage).
     pub colour: Option<ColourExplained>,
     /// The limit on the colour variance explained ([`MIN_COLOUR_VARIANCE_EXPLAINED`]).
     pub min_colour_variance_explained: f64,
     /// Photographs whose strokes disagree with the set: more than half unexplained, or
     /// their vertices' median distance beyond the limit.
     pub photos: Vec<String>,
-    /// Control points most of whose strokes (those it weighs on most) are unexplained.
+    /// Control points most of whose strokes (those it weighs on most) are unexplained, or
+    /// around which the fitted texture does not explain the photographs' colours.
     pub control_points: Vec<usize>,
 }
 
@@ -184,22 +199,54 @@ pub fn judge(
         } else {
             // Explained on the whole, yet not around some point: one wrong point among
             // right ones (a wrong tilt on one face of a slab).
-            for r in c.regions.iter().filter(|r| r.judged()) {
-                if r.variance_explained.is_nan()
-                    || r.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED
-                {
+            let failed: Vec<&RegionColour> = c
+                .regions
+                .iter()
+                .filter(|r| {
+                    r.judged()
+                        && (r.variance_explained.is_nan()
+                            || r.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED)
+                })
+                .collect();
+            if failed.len() <= NAMED_REGIONS_APART {
+                for r in &failed {
+                    let around = match r.points {
+                        0 | 1 => format!("control point {}", r.control_point),
+                        2 => format!("control point {} and its nearest", r.control_point),
+                        n => format!(
+                            "control point {} and its {} nearest",
+                            r.control_point,
+                            n - 1
+                        ),
+                    };
                     reasons.push(format!(
-                        "around control point {} the fitted texture explains {:.0} % of the \
+                        "around {around} the fitted texture explains {:.0} % of the \
                          photographs' colour variance (at least {:.0} % expected; {:.0} % over \
                          the whole object): its veins there do not lie on the photographs' veins",
-                        r.control_point,
                         100.0 * r.variance_explained,
                         100.0 * MIN_COLOUR_VARIANCE_EXPLAINED,
                         100.0 * c.variance_explained
                     ));
-                    named_points.push(r.control_point);
                 }
+            } else {
+                let listed: Vec<String> = failed
+                    .iter()
+                    .take(NAMED_REGIONS_APART)
+                    .map(|r| r.control_point.to_string())
+                    .collect();
+                reasons.push(format!(
+                    "around {} of {} control points ({}, …; all in verdict.control_points) the \
+                     fitted texture explains less than {:.0} % of the photographs' colour \
+                     variance ({:.0} % over the whole object): their veins do not lie on the \
+                     photographs' veins",
+                    failed.len(),
+                    c.regions.len(),
+                    listed.join(", "),
+                    100.0 * MIN_COLOUR_VARIANCE_EXPLAINED,
+                    100.0 * c.variance_explained
+                ));
             }
+            named_points.extend(failed.iter().map(|r| r.control_point));
             named_points.sort_unstable();
             named_points.dedup();
         }
@@ -284,6 +331,7 @@ mod tests {
         RegionColour {
             control_point,
             pixels: 6_000,
+            points: 1,
             variance_explained,
             relative_variance: 1.0,
         }
@@ -319,6 +367,38 @@ mod tests {
             vec![region(0, 0.97), region(1, 0.94), region(2, 0.95)],
         );
         assert!(v.explained, "{:?}", v.reasons);
+    }
+
+    #[test]
+    fn many_regions_the_texture_does_not_explain_are_counted_in_one_sentence() {
+        // One point in ten wrong among 1 000, each judged with its nearest.
+        let regions: Vec<RegionColour> = (0..1000)
+            .map(|j| RegionColour {
+                pixels: 224,
+                points: 2,
+                ..region(j, if j % 10 == 3 { 0.2 } else { 0.9 })
+            })
+            .collect();
+        let v = on_colours(0.8, regions);
+        assert!(!v.explained);
+        assert_eq!(v.control_points.len(), 100);
+        assert_eq!(v.control_points[..2], [3, 13]);
+        assert_eq!(v.reasons.len(), 1, "{:?}", v.reasons);
+        assert!(
+            v.reasons[0].contains("around 100 of 1000 control points (3, 13, 23, 33, 43, …"),
+            "{}",
+            v.reasons[0]
+        );
+        // Up to five, a sentence each, naming the neighbours judged with them.
+        let regions: Vec<RegionColour> = (0..20)
+            .map(|j| RegionColour {
+                points: 3,
+                ..region(j, if j < 5 { 0.2 } else { 0.9 })
+            })
+            .collect();
+        let v = on_colours(0.8, regions);
+        assert_eq!(v.reasons.len(), 5, "{:?}", v.reasons);
+        assert!(v.reasons[0].contains("around control point 0 and its 2 nearest"));
     }
 
     #[test]

@@ -18,9 +18,12 @@ use crate::tcf::{Scratch, Tcf};
 use super::{FitState, Stage};
 use crate::fit::colours::{ColourSample, linear_palette, solve_colours, srgb_sigma};
 use crate::fit::context::FitContext;
-use crate::fit::stages::pixels::closed_form_palette;
 use crate::fit::summary::{StageSummary, Unobservable};
-use crate::fit::verdict::{ColourExplained, RegionColour};
+#[cfg(test)]
+use crate::fit::verdict::MIN_COLOUR_VARIANCE_EXPLAINED;
+use crate::fit::verdict::{ColourExplained, MIN_REGION_PIXELS, RegionColour};
+use crate::tcf::ControlSet;
+use glam::DVec3;
 
 /// The palette's closed-form fit.
 pub struct Colours;
@@ -90,6 +93,7 @@ impl Stage for Colours {
         }
         state.colour_explained = Some(colour_explained(
             &Tcf::new(set, fit.project().pattern),
+            &positions(set),
             &samples,
         ));
         state.colour_rms = Some(solved.rms);
@@ -111,31 +115,40 @@ impl Stage for Colours {
 }
 
 /// The verdict's colours where the palette is not fitted but the pixel stage compared
-/// the photographs: its pixels against the fitted geometry drawn with the palette that
-/// fits them best in closed form (the one the pixel stage held), so that veins which miss
-/// the photographs' are named whatever colours the start had. `None` where no pixel was
-/// compared.
+/// the photographs: its pixels against the fitted set as it is written, its colours the
+/// ones the pixel stage held, so that veins which miss the photographs' are named. (Both
+/// colours of every point solved for the pixels instead would make up for much of a
+/// wrong geometry: at 1 000 control points they named 15 points where the set's own
+/// colours name 156.) `None` where no pixel was compared.
 pub fn geometry_against_pixels(fit: &FitContext<'_>, state: &FitState) -> Option<ColourExplained> {
     let samples = &state.pixels.as_ref()?.samples;
     if samples.is_empty() {
         return None;
     }
-    let pattern = fit.project().pattern;
-    let palette = closed_form_palette(fit, samples, &state.set, pattern);
-    let mut set = state.set.clone();
-    for (j, p) in set.control_points.iter_mut().enumerate() {
-        p.colour1 = rgb_linear_to_srgb(palette.colour1[j]);
-        p.colour2 = rgb_linear_to_srgb(palette.colour2[j]);
-    }
-    Some(colour_explained(&Tcf::new(&set, pattern), samples))
+    let set = &state.set;
+    Some(colour_explained(
+        &Tcf::new(set, fit.project().pattern),
+        &positions(set),
+        samples,
+    ))
 }
 
-/// The pixels `samples` against the fitted set `tcf`: the residuals `observed − f ·
-/// colour(P)` (f the sample's shading) and the share of the observed colours' variance
-/// they leave, every channel about its own mean, over all of them and over each control
-/// point's region (the pixels where it weighs most). With no variance to explain (one flat
-/// colour, or no pixels) the texture explains all of it.
-fn colour_explained(tcf: &Tcf, samples: &[ColourSample]) -> ColourExplained {
+/// The control points' positions.
+fn positions(set: &ControlSet) -> Vec<DVec3> {
+    set.control_points
+        .iter()
+        .map(|p| DVec3::from_array(p.position))
+        .collect()
+}
+
+/// The pixels `samples` against the fitted set `tcf` (its control points at `positions`):
+/// the residuals `observed − f · colour(P)` (f the sample's shading) and the share of the
+/// observed colours' variance they leave, every channel about its own mean, over all of
+/// them and around each control point: over the pixels where it weighs most, with those
+/// of its nearest neighbours added, nearest first, while they are fewer than
+/// [`MIN_REGION_PIXELS`] (at hundreds of control points each has too few of its own). With
+/// no variance to explain (one flat colour, or no pixels) the texture explains all of it.
+fn colour_explained(tcf: &Tcf, positions: &[DVec3], samples: &[ColourSample]) -> ColourExplained {
     // Per pixel in parallel, summed in order: the same bits on any number of threads.
     let per_pixel: Vec<(usize, f64)> = samples
         .par_iter()
@@ -152,35 +165,47 @@ fn colour_explained(tcf: &Tcf, samples: &[ColourSample]) -> ColourExplained {
         })
         .collect();
     let whole = Explained::of(samples.iter().zip(&per_pixel).map(|(s, (_, r))| (s, *r)));
-    // Per region in one pass: the count, the residuals, and the colours' sums and sums of
-    // squares (colours in [0, 1]: the variance from them loses ~1e-11 at 500 000 pixels).
-    let mut sums = vec![(0usize, 0.0, [0.0; 3], [0.0; 3]); tcf.len()];
+    // Per point's own pixels in one pass: the count, the residuals, and the colours' sums
+    // and sums of squares (colours in [0, 1]: the variance from them loses ~1e-11 at
+    // 500 000 pixels).
+    let mut own = vec![RegionSums::default(); tcf.len()];
     for (s, &(j, r)) in samples.iter().zip(&per_pixel) {
-        let (n, residual, sum, squares) = &mut sums[j];
-        *n += 1;
-        *residual += r;
-        for c in 0..3 {
-            sum[c] += s.observed[c];
-            squares[c] += s.observed[c] * s.observed[c];
-        }
+        own[j].add_pixel(s, r);
     }
     let per_pixel_total = whole.total / whole.pixels.max(1) as f64;
-    let regions = sums
-        .iter()
-        .enumerate()
-        .map(|(j, &(n, residual, sum, squares))| {
+    let regions = (0..own.len())
+        .into_par_iter()
+        .map(|j| {
+            let mut region = own[j];
+            let mut points = 1;
+            if region.pixels < MIN_REGION_PIXELS {
+                let distance = |k: usize| positions[k].distance_squared(positions[j]);
+                let mut nearest: Vec<usize> = (0..own.len()).filter(|&k| k != j).collect();
+                nearest.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
+                for k in nearest {
+                    if region.pixels >= MIN_REGION_PIXELS {
+                        break;
+                    }
+                    region.add(&own[k]);
+                    points += 1;
+                }
+            }
+            let n = region.pixels;
             let total: f64 = (0..3)
-                .map(|c| (squares[c] - sum[c] * sum[c] / n.max(1) as f64).max(0.0))
+                .map(|c| {
+                    (region.squares[c] - region.sum[c] * region.sum[c] / n.max(1) as f64).max(0.0)
+                })
                 .sum();
-            let region = Explained {
+            let explained = Explained {
                 pixels: n,
-                residual,
+                residual: region.residual,
                 total,
             };
             RegionColour {
                 control_point: j,
                 pixels: n,
-                variance_explained: region.share(),
+                points,
+                variance_explained: explained.share(),
                 relative_variance: if per_pixel_total > 0.0 && n > 0 {
                     total / n as f64 / per_pixel_total
                 } else {
@@ -194,6 +219,36 @@ fn colour_explained(tcf: &Tcf, samples: &[ColourSample]) -> ColourExplained {
         variance_explained: whole.share(),
         pixels: samples.len(),
         regions,
+    }
+}
+
+/// A region's pixels: their count, their squared residuals (summed over the channels), and
+/// the observed colours' sums and sums of squares per channel.
+#[derive(Debug, Clone, Copy, Default)]
+struct RegionSums {
+    pixels: usize,
+    residual: f64,
+    sum: [f64; 3],
+    squares: [f64; 3],
+}
+
+impl RegionSums {
+    fn add_pixel(&mut self, s: &ColourSample, residual: f64) {
+        self.pixels += 1;
+        self.residual += residual;
+        for c in 0..3 {
+            self.sum[c] += s.observed[c];
+            self.squares[c] += s.observed[c] * s.observed[c];
+        }
+    }
+
+    fn add(&mut self, other: &RegionSums) {
+        self.pixels += other.pixels;
+        self.residual += other.residual;
+        for c in 0..3 {
+            self.sum[c] += other.sum[c];
+            self.squares[c] += other.squares[c];
+        }
     }
 }
 
@@ -235,5 +290,89 @@ impl Explained {
         } else {
             1.0
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::texture::PatternParams;
+    use glam::DVec2;
+    use std::path::Path;
+
+    /// Twelve sine control points along x, 0.1 apart, the vein normal of point j turned
+    /// `turn(j)` degrees about z.
+    fn line(turn: impl Fn(usize) -> f64) -> ControlSet {
+        let points: Vec<String> = (0..12)
+            .map(|j| {
+                format!(
+                    r##"{{"position": [{}, 0, 0], "texture": "sine", "rotation": [0, 0, {}],
+                    "scale": [0.03, 0.03, 0.03], "colour1": "#f0ece4", "colour2": "#4a4038"}}"##,
+                    0.1 * j as f64,
+                    turn(j)
+                )
+            })
+            .collect();
+        let json = format!(
+            r#"{{"version": 1, "order": 2, "radius": 0.1, "control_points": [{}]}}"#,
+            points.join(",")
+        );
+        ControlSet::from_json(&json, Path::new("c.json")).unwrap()
+    }
+
+    #[test]
+    fn regions_with_too_few_pixels_are_judged_with_their_nearest() {
+        let fitted = line(|_| 30.0);
+        let tcf = Tcf::new(&fitted, PatternParams::default());
+        let other = Tcf::new(&line(|_| 90.0), PatternParams::default());
+        let mut scratch = Scratch::default();
+        // 60 pixels around each point: too few to judge one alone. Between points 4 and
+        // 6 the photographs show veins turned 60° from the fitted ones.
+        let mut samples = |patch: bool| -> Vec<ColourSample> {
+            (0..720)
+                .map(|i| {
+                    let x = -0.05 + 1.2 * i as f64 / 720.0;
+                    let y = ((i * 7919) % 101) as f64 / 101.0 * 0.06 - 0.03;
+                    let position = DVec3::new(x, y, 0.0);
+                    let drawn = if patch && (0.4..0.6).contains(&x) {
+                        &other
+                    } else {
+                        &tcf
+                    };
+                    ColourSample {
+                        photo: 0,
+                        pixel: DVec2::ZERO,
+                        position,
+                        shading: 1.0,
+                        observed: drawn.evaluate(position, &mut scratch).colour,
+                    }
+                })
+                .collect()
+        };
+        let right = colour_explained(&tcf, &positions(&fitted), &samples(false));
+        for r in &right.regions {
+            assert!(r.judged() && r.points == 4, "{r:?}");
+            assert!(r.variance_explained > 1.0 - 1e-9, "{r:?}");
+        }
+        let patched = colour_explained(&tcf, &positions(&fitted), &samples(true));
+        assert!(
+            patched.variance_explained > MIN_COLOUR_VARIANCE_EXPLAINED,
+            "{patched:?}"
+        );
+        let share = |j: usize| patched.regions[j].variance_explained;
+        assert!(
+            share(5) < MIN_COLOUR_VARIANCE_EXPLAINED,
+            "{:?}",
+            patched.regions[5]
+        );
+        assert!(
+            share(0) > 1.0 - 1e-9 && share(11) > 1.0 - 1e-9,
+            "{patched:?}"
+        );
+        // Point 5 with 4 and 6, then 3 (as near as 7, and first in order).
+        assert_eq!(
+            (patched.regions[5].points, patched.regions[5].pixels),
+            (4, 240)
+        );
     }
 }
