@@ -19,8 +19,6 @@ use super::{FitState, Stage};
 use crate::fit::colours::{ColourSample, linear_palette, solve_colours, srgb_sigma};
 use crate::fit::context::FitContext;
 use crate::fit::summary::{StageSummary, Unobservable};
-#[cfg(test)]
-use crate::fit::verdict::MIN_COLOUR_VARIANCE_EXPLAINED;
 use crate::fit::verdict::{ColourExplained, MIN_REGION_PIXELS, RegionColour};
 use crate::tcf::ControlSet;
 use glam::DVec3;
@@ -146,7 +144,8 @@ fn positions(set: &ControlSet) -> Vec<DVec3> {
 /// observed colours' variance they leave, every channel about its own mean, over all of
 /// them and around each control point: over the pixels where it weighs most, with those
 /// of its nearest neighbours added, nearest first, while they are fewer than
-/// [`MIN_REGION_PIXELS`] (at hundreds of control points each has too few of its own). With
+/// [`MIN_REGION_PIXELS`] (at hundreds of control points each has too few of its own; a
+/// point with none is left with none, and so not judged). With
 /// no variance to explain (one flat colour, or no pixels) the texture explains all of it.
 fn colour_explained(tcf: &Tcf, positions: &[DVec3], samples: &[ColourSample]) -> ColourExplained {
     // Per pixel in parallel, summed in order: the same bits on any number of threads.
@@ -178,7 +177,9 @@ fn colour_explained(tcf: &Tcf, positions: &[DVec3], samples: &[ColourSample]) ->
         .map(|j| {
             let mut region = own[j];
             let mut points = 1;
-            if region.pixels < MIN_REGION_PIXELS {
+            // A point with no pixel of its own is not judged: the photographs do not see
+            // where it weighs most.
+            if (1..MIN_REGION_PIXELS).contains(&region.pixels) {
                 let distance = |k: usize| positions[k].distance_squared(positions[j]);
                 let mut nearest: Vec<usize> = (0..own.len()).filter(|&k| k != j).collect();
                 nearest.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
@@ -296,6 +297,7 @@ impl Explained {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fit::verdict::MIN_COLOUR_VARIANCE_EXPLAINED;
     use crate::texture::PatternParams;
     use glam::DVec2;
     use std::path::Path;
@@ -374,5 +376,13 @@ mod tests {
             (patched.regions[5].points, patched.regions[5].pixels),
             (4, 240)
         );
+        // A point no pixel sees is not judged, whatever its neighbours show.
+        let unseen: Vec<ColourSample> = samples(true)
+            .into_iter()
+            .filter(|s| (s.position.x - 0.5).abs() > 0.05)
+            .collect();
+        let judged = colour_explained(&tcf, &positions(&fitted), &unseen);
+        assert_eq!(judged.regions[5].pixels, 0);
+        assert!(!judged.regions[5].judged() && judged.regions[4].judged());
     }
 }
