@@ -21,6 +21,16 @@ fn fit(data: &Path, out: &Path, strict: bool) -> (Output, serde_json::Value) {
     (o, summary)
 }
 
+/// Every photograph's strokes moved onto the next of the sphere scene's three.
+fn strokes_onto_the_next_photograph(data: &Path) {
+    let annotations = data.join("annotations");
+    let read = |i: usize| std::fs::read(annotations.join(format!("view{i}.json"))).unwrap();
+    let files = [read(0), read(1), read(2)];
+    for (i, file) in files.iter().enumerate() {
+        std::fs::write(annotations.join(format!("view{}.json", (i + 1) % 3)), file).unwrap();
+    }
+}
+
 #[test]
 fn a_fit_says_whether_it_explains_its_data() {
     let dir = tempfile::tempdir().unwrap();
@@ -47,12 +57,7 @@ fn a_fit_says_whether_it_explains_its_data() {
     assert!(stderr.contains("the fit explains its data"), "{stderr}");
 
     // Every photograph's strokes moved onto the next photograph: no set explains them.
-    let annotations = data.join("annotations");
-    let read = |i: usize| std::fs::read(annotations.join(format!("view{i}.json"))).unwrap();
-    let files = [read(0), read(1), read(2)];
-    for (i, file) in files.iter().enumerate() {
-        std::fs::write(annotations.join(format!("view{}.json", (i + 1) % 3)), file).unwrap();
-    }
+    strokes_onto_the_next_photograph(&data);
     let (o, summary) = fit(&data, &dir.path().join("wrong"), false);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(0), "{stderr}");
@@ -100,7 +105,7 @@ fn a_fit_says_whether_it_explains_its_data() {
 #[test]
 fn a_fit_of_the_rotations_alone_is_judged_on_the_pixels_too() {
     // The palette is not fitted, so no colour stage runs; the pixel stage compared the
-    // photographs all the same, and the verdict asks them with the palette that fits them.
+    // photographs all the same, and the verdict asks them, drawn with the set's colours.
     let dir = tempfile::tempdir().unwrap();
     sphere_scene(
         dir.path(),
@@ -117,12 +122,7 @@ fn a_fit_of_the_rotations_alone_is_judged_on_the_pixels_too() {
     assert!(o.status.success());
 
     // The strokes moved onto the next photograph: the veins miss the photographs'.
-    let annotations = data.join("annotations");
-    let read = |i: usize| std::fs::read(annotations.join(format!("view{i}.json"))).unwrap();
-    let files = [read(0), read(1), read(2)];
-    for (i, file) in files.iter().enumerate() {
-        std::fs::write(annotations.join(format!("view{}.json", (i + 1) % 3)), file).unwrap();
-    }
+    strokes_onto_the_next_photograph(&data);
     let (_, summary) = fit(&data, &dir.path().join("wrong"), false);
     let verdict = &summary["verdict"];
     assert_eq!(verdict["explained"], false, "{verdict}");
