@@ -65,9 +65,18 @@ fn group_points(columns: &[usize], size: usize) -> (Vec<u32>, Vec<usize>) {
     (points, local)
 }
 
-/// Working space of [`BlockSparse::add_run`]: block slots of a group's point pairs, each
-/// entry's place in the values, and the group's local `JᵀJ`.
-type RunScratch = (Vec<usize>, Vec<usize>, Vec<f64>);
+/// Working space of [`BlockSparse::add_run`], kept from run to run.
+#[derive(Default)]
+struct RunScratch {
+    /// The block slot of each pair of a group's points.
+    slots: Vec<usize>,
+    /// Each column's place within its point's block.
+    within: Vec<usize>,
+    /// Each entry's place in the values, less its row within the block.
+    targets: Vec<usize>,
+    /// The group's local `JᵀJ`.
+    local_h: Vec<f64>,
+}
 
 /// Matrices are equal when their blocks are, whatever either has factorised.
 impl PartialEq for BlockSparse {
@@ -229,13 +238,19 @@ impl BlockSparse {
     fn add_run<'g>(
         &self,
         values: &mut [f64],
-        (slots, targets, local_h): &mut RunScratch,
+        scratch: &mut RunScratch,
         columns: &[usize],
         jacobians: impl Iterator<Item = &'g [f64]>,
     ) {
         let width = columns.len();
         let (points, local) = group_points(columns, self.size);
         let (g, s2) = (points.len(), self.size * self.size);
+        let RunScratch {
+            slots,
+            within,
+            targets,
+            local_h,
+        } = scratch;
         slots.clear();
         for &a in &points {
             for &b in &points {
@@ -247,11 +262,17 @@ impl BlockSparse {
         }
         // Where entry (a, b) goes, less a's row within its block: for each of the
         // group's points as a's, b's block and b's column within it.
-        let within: Vec<usize> = columns.iter().map(|c| c % self.size).collect();
+        within.clear();
+        within.extend(columns.iter().map(|c| c % self.size));
         targets.clear();
         for pa in 0..g {
             let row = &slots[pa * g..(pa + 1) * g];
-            targets.extend(local.iter().zip(&within).map(|(&pb, &k)| row[pb] * s2 + k));
+            targets.extend(
+                local
+                    .iter()
+                    .zip(within.iter())
+                    .map(|(&pb, &k)| row[pb] * s2 + k),
+            );
         }
         // The run's own Σ J_Gᵀ J_G first, its upper triangle in contiguous rows
         // (vectorised), then mirrored and added into the blocks once, however many rows
@@ -274,7 +295,7 @@ impl BlockSparse {
                 local_h[a * width + b] = local_h[b * width + a];
             }
         }
-        for (a, (&pa, &k)) in local.iter().zip(&within).enumerate() {
+        for (a, (&pa, &k)) in local.iter().zip(within.iter()).enumerate() {
             let targets = &targets[pa * width..(pa + 1) * width];
             let sums = &local_h[a * width..(a + 1) * width];
             let base = k * self.size;
