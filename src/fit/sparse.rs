@@ -72,8 +72,13 @@ struct RunScratch {
     slots: Vec<usize>,
     /// Each column's place within its point's block.
     within: Vec<usize>,
-    /// Each entry's place in the values, less its row within the block.
-    targets: Vec<usize>,
+    /// Per point of the group (`target_starts[p]..target_starts[p + 1]`), the columns
+    /// `b` whose entries in that point's rows are summed into the blocks (those of points
+    /// not before it: the upper blocks and the diagonal ones), each with its place in the
+    /// values less the row within the block.
+    targets: Vec<(usize, usize)>,
+    /// Where each point's share of `targets` starts.
+    target_starts: Vec<usize>,
     /// The group's local `JᵀJ`.
     local_h: Vec<f64>,
 }
@@ -175,6 +180,7 @@ impl NormalPlan {
                 .zip(part)
                 .for_each(|(t, v)| *t += v);
         }
+        matrix.mirror_lower_blocks();
         matrix
     }
 }
@@ -249,6 +255,7 @@ impl BlockSparse {
             slots,
             within,
             targets,
+            target_starts,
             local_h,
         } = scratch;
         slots.clear();
@@ -261,46 +268,58 @@ impl BlockSparse {
             }
         }
         // Where entry (a, b) goes, less a's row within its block: for each of the
-        // group's points as a's, b's block and b's column within it.
+        // group's points as a's, b's block and b's column within it, for the b of points
+        // not before a's. The lower blocks are the upper ones' mirror, made once for the
+        // whole sum ([`Self::mirror_lower_blocks`]).
         within.clear();
         within.extend(columns.iter().map(|c| c % self.size));
         targets.clear();
+        target_starts.clear();
         for pa in 0..g {
+            target_starts.push(targets.len());
             let row = &slots[pa * g..(pa + 1) * g];
             targets.extend(
                 local
                     .iter()
                     .zip(within.iter())
-                    .map(|(&pb, &k)| row[pb] * s2 + k),
+                    .enumerate()
+                    .filter(|&(_, (&pb, _))| points[pb] >= points[pa])
+                    .map(|(b, (&pb, &k))| (b, row[pb] * s2 + k)),
             );
         }
+        target_starts.push(targets.len());
         // The run's own Σ J_Gᵀ J_G first, its upper triangle in contiguous rows
-        // (vectorised), then mirrored and added into the blocks once, however many rows
-        // it has.
+        // (vectorised), then added into the blocks once, however many rows it has.
         local_h.clear();
         local_h.resize(width * width, 0.0);
         for row in jacobians.flat_map(|j| j.chunks_exact(width)) {
-            for (a, &ja) in row.iter().enumerate() {
-                if ja == 0.0 {
-                    continue;
-                }
-                let target = &mut local_h[a * width + a..(a + 1) * width];
-                for (t, &jb) in target.iter_mut().zip(&row[a..]) {
-                    *t += ja * jb;
-                }
-            }
-        }
-        for a in 1..width {
-            for b in 0..a {
-                local_h[a * width + b] = local_h[b * width + a];
-            }
+            crate::tcf::simd::add_upper_outer_product(local_h, row);
         }
         for (a, (&pa, &k)) in local.iter().zip(within.iter()).enumerate() {
-            let targets = &targets[pa * width..(pa + 1) * width];
-            let sums = &local_h[a * width..(a + 1) * width];
             let base = k * self.size;
-            for (&t, &v) in targets.iter().zip(sums) {
-                values[t + base] += v;
+            for &(b, t) in &targets[target_starts[pa]..target_starts[pa + 1]] {
+                let (low, high) = (a.min(b), a.max(b));
+                values[t + base] += local_h[low * width + high];
+            }
+        }
+    }
+
+    /// Every block below the diagonal set to its mirror's transpose, once the blocks on
+    /// and above it are summed.
+    fn mirror_lower_blocks(&mut self) {
+        let (size, s2) = (self.size, self.size * self.size);
+        for i in 0..self.starts.len() - 1 {
+            for k in self.starts[i]..self.starts[i + 1] {
+                let j = self.neighbours[k];
+                if j as usize >= i {
+                    break;
+                }
+                let upper = self.slot(j, i as u32).expect("the pattern is symmetric");
+                for r in 0..size {
+                    for c in 0..size {
+                        self.values[k * s2 + r * size + c] = self.values[upper * s2 + c * size + r];
+                    }
+                }
             }
         }
     }

@@ -8,7 +8,7 @@
 
 pub mod batch;
 pub mod control_set;
-mod simd;
+pub(crate) mod simd;
 pub mod texture_space;
 pub mod weights;
 

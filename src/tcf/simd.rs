@@ -1,5 +1,6 @@
-//! The TCF's innermost loops over control points, compiled for several instruction sets
-//! (AVX-512, AVX2 + FMA, the x86-64 baseline) with the best one chosen at run time.
+//! The TCF's innermost loops over control points, and the fit's over Jacobian rows,
+//! compiled for several instruction sets (AVX-512, AVX2 + FMA, the x86-64 baseline) with
+//! the best one chosen at run time.
 //!
 //! This is the one place tcf allows `unsafe`: the `multiversion` macro calls a function
 //! compiled with extra target features only after detecting them, and the AVX-512 steps
@@ -250,6 +251,23 @@ pub fn sum(values: &[f64]) -> f64 {
         }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// `h += g gᵀ` over the upper triangle of `h` (`g.len()` square, row-major), skipping
+/// the rows where `g_a` is zero: one Jacobian row's share of a local `JᵀJ`. Every entry
+/// adds one product, so every version gives the same bits.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+pub fn add_upper_outer_product(h: &mut [f64], g: &[f64]) {
+    let width = g.len();
+    for (a, &ga) in g.iter().enumerate() {
+        if ga == 0.0 {
+            continue;
+        }
+        let target = &mut h[a * width + a..(a + 1) * width];
+        for (t, &gb) in target.iter_mut().zip(&g[a..]) {
+            *t += ga * gb;
+        }
+    }
 }
 
 /// `values[i] *= factor`.
