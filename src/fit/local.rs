@@ -8,7 +8,7 @@
 //! `∂φ/∂A_j = w_j ∂φ/∂A` and `∂∇φ/∂A_j = w_j ∂∇φ/∂A + ∇w_j ∂φ/∂A`
 //! (∇φ is linear in ∇A with coefficients ∂φ/∂A).
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use nalgebra::{Const, U1};
 use num_dual::{Derivative, DualNum, DualSVec, DualSVec64};
 
@@ -147,8 +147,26 @@ fn texture_phase_value<D: DualNum<f64> + Copy>(
 }
 
 /// The phase (`None` without a vein texture), its world gradient and the value at `p`,
-/// without derivatives by the attributes: what a cost needs, at a tenth of the work.
+/// without derivatives by the attributes: what a cost needs, at a tenth of the work. In
+/// closed form where [`local_derivatives`] is.
 pub fn local_values(
+    blend: Blend,
+    params: &PatternParams,
+    p: DVec3,
+    values: &[f64; LOCAL],
+    value_gradients: &[DVec3; LOCAL],
+    turbulence_on: bool,
+) -> (Option<f64>, DVec3, f64) {
+    if !turbulence_on && let [(kind, _, _)] = blend {
+        let phase = closed_form_phase(*kind, p, values, value_gradients, false);
+        let (value, _) = local_value(blend, params, p, values, false, false);
+        return (phase.phase, phase.gradient, value);
+    }
+    dual_local_values(blend, params, p, values, value_gradients, turbulence_on)
+}
+
+/// [`local_values`] by the dual numbers, whatever the blend and turbulence.
+fn dual_local_values(
     blend: Blend,
     params: &PatternParams,
     p: DVec3,
@@ -189,7 +207,33 @@ pub const TEXTURE_IDS: usize = TextureKind::ALL.len();
 /// The local derivatives at world point `p`, from the local attributes there (`values`,
 /// indexed by [`index`]) and their world gradients, with the texture ids blended there.
 /// `turbulence_on`: evaluate the turbulence octaves (needed where τ ≠ 0 or τ is fitted).
+/// In closed form where the phase is a function of the texture point alone (one texture
+/// id, no turbulence: [`closed_form_phase`]), by the nested dual numbers otherwise.
 pub fn local_derivatives(
+    blend: Blend,
+    params: &PatternParams,
+    p: DVec3,
+    values: &[f64; LOCAL],
+    value_gradients: &[DVec3; LOCAL],
+    turbulence_on: bool,
+) -> LocalDerivatives {
+    if !turbulence_on && let [(kind, _, _)] = blend {
+        let phase = closed_form_phase(*kind, p, values, value_gradients, true);
+        let (value, dvalue) = local_value(blend, params, p, values, false, true);
+        return LocalDerivatives {
+            phase: phase.phase,
+            phase_gradient: phase.gradient,
+            dphase: phase.dphase,
+            dphase_gradient: phase.dgradient,
+            value,
+            dvalue,
+        };
+    }
+    dual_local_derivatives(blend, params, p, values, value_gradients, turbulence_on)
+}
+
+/// [`local_derivatives`] by the nested dual numbers, whatever the blend and turbulence.
+fn dual_local_derivatives(
     blend: Blend,
     params: &PatternParams,
     p: DVec3,
@@ -230,6 +274,175 @@ pub fn local_derivatives(
         out.phase_gradient = gradient;
         out.dphase = d.map(|(x, _)| x);
         out.dphase_gradient = d.map(|(_, g)| g);
+    }
+    out
+}
+
+/// The phase at a point and its derivatives, from [`closed_form_phase`].
+#[derive(Debug, Clone, Copy)]
+pub struct PhaseDerivatives {
+    /// Phase φ (`None` for a texture without veins).
+    pub phase: Option<f64>,
+    /// ∇φ, world frame, per mesh unit (the attributes' gradients included).
+    pub gradient: DVec3,
+    /// ∂φ/∂A_a.
+    pub dphase: [f64; LOCAL],
+    /// ∂∇φ/∂A_a with ∇A held fixed.
+    pub dgradient: [DVec3; LOCAL],
+}
+
+/// An axis rotation's matrix (`order` 0) or its first or second derivative by its angle,
+/// from the angle's sine and cosine: d sin = cos, d cos = −sin, the axis's own entry 1 → 0.
+fn axis_matrix(axis: usize, sin: f64, cos: f64, order: usize) -> DMat3 {
+    let (s, c, one) = match order {
+        0 => (sin, cos, 1.0),
+        1 => (cos, -sin, 0.0),
+        _ => (-sin, -cos, 0.0),
+    };
+    match axis {
+        0 => DMat3::from_cols(
+            DVec3::new(one, 0.0, 0.0),
+            DVec3::new(0.0, c, s),
+            DVec3::new(0.0, -s, c),
+        ),
+        1 => DMat3::from_cols(
+            DVec3::new(c, 0.0, -s),
+            DVec3::new(0.0, one, 0.0),
+            DVec3::new(s, 0.0, c),
+        ),
+        _ => DMat3::from_cols(
+            DVec3::new(c, s, 0.0),
+            DVec3::new(-s, c, 0.0),
+            DVec3::new(0.0, 0.0, one),
+        ),
+    }
+}
+
+/// The phase at world point `p` of a texture of kind `kind` without turbulence, and its
+/// derivatives, in closed form: what [`local_derivatives`]' dual numbers give there, to
+/// rounding (all derivatives zero unless `with_derivatives`; ∇φ always).
+///
+/// With `q_i = c_i · (P − T) / s_i` (`c_i` the columns of `R = Rz Ry Rx`), the phase is
+/// `Φ(q)`: `q_0` for the sine, stripes and marble, `√(q_0² + q_2²)` for wood (0 with no
+/// derivative on its axis). With `Q_ia = ∂q_i/∂A_a` and `G_i = c_i / s_i + Σ_a Q_ia ∇A_a`
+/// (q_i's total gradient): `∇φ = Σ_i Φ_i G_i`, `∂φ/∂A_a = Σ_i Φ_i Q_ia` and
+/// `∂∇φ/∂A_a = Σ_ij Φ_ij Q_ja G_i + Σ_i Φ_i (∂(c_i/s_i)/∂A_a + Σ_b ∂²q_i/∂A_a∂A_b ∇A_b)`.
+/// τ does not enter without turbulence, so its derivatives are zero.
+pub fn closed_form_phase(
+    kind: TextureKind,
+    p: DVec3,
+    values: &[f64; LOCAL],
+    value_gradients: &[DVec3; LOCAL],
+    with_derivatives: bool,
+) -> PhaseDerivatives {
+    use index::{OFFSET, ROTATION, SCALE};
+    let mut out = PhaseDerivatives {
+        phase: None,
+        gradient: DVec3::ZERO,
+        dphase: [0.0; LOCAL],
+        dgradient: [DVec3::ZERO; LOCAL],
+    };
+    if kind == TextureKind::Checker {
+        return out;
+    }
+    let a = values;
+    let d = p - DVec3::new(a[OFFSET], a[OFFSET + 1], a[OFFSET + 2]);
+    let trig = [0, 1, 2].map(|k| a[ROTATION + k].sin_cos());
+    let (sx, cx) = trig[0];
+    let (sy, cy) = trig[1];
+    let (sz, cz) = trig[2];
+    // Columns of R, in `texture_phase_value`'s order of operations.
+    let c = [
+        DVec3::new(cz * cy, sz * cy, -sy),
+        DVec3::new(cz * sy * sx - sz * cx, sz * sy * sx + cz * cx, cy * sx),
+        DVec3::new(cz * sy * cx + sz * sx, sz * sy * cx - cz * sx, cy * cx),
+    ];
+    let s = [a[SCALE], a[SCALE + 1], a[SCALE + 2]];
+    let dot = |c: DVec3| c.x * d.x + c.y * d.y + c.z * d.z;
+    let q = [dot(c[0]) / s[0], dot(c[1]) / s[1], dot(c[2]) / s[2]];
+    // Φ, its gradient by q and its Hessian.
+    let (phi, phi_q, phi_qq) = match kind {
+        TextureKind::Wood => {
+            let r2 = q[0] * q[0] + q[2] * q[2];
+            if r2 > 0.0 {
+                let r = r2.sqrt();
+                let n = [q[0] / r, q[2] / r];
+                let hessian = [
+                    [(1.0 - n[0] * n[0]) / r, 0.0, -n[0] * n[1] / r],
+                    [0.0; 3],
+                    [-n[0] * n[1] / r, 0.0, (1.0 - n[1] * n[1]) / r],
+                ];
+                (r, [n[0], 0.0, n[1]], hessian)
+            } else {
+                (0.0, [0.0; 3], [[0.0; 3]; 3])
+            }
+        }
+        _ => (q[0], [1.0, 0.0, 0.0], [[0.0; 3]; 3]),
+    };
+    out.phase = Some(phi);
+    // ∂R/∂r_k and ∂²R/∂r_k∂r_l, R = Z Y X.
+    let factors = |orders: [usize; 3]| {
+        let m = |axis: usize| axis_matrix(axis, trig[axis].0, trig[axis].1, orders[axis]);
+        m(2) * m(1) * m(0)
+    };
+    let unit = |k: usize| std::array::from_fn::<usize, 3, _>(|axis| usize::from(axis == k));
+    let dr: [DMat3; 3] = std::array::from_fn(|k| factors(unit(k)));
+    // ∂q_i/∂A_a (τ: 0).
+    let dq = |i: usize, a: usize| -> f64 {
+        match a {
+            0..=2 => -c[i][a] / s[i],
+            3..=5 => dr[a - ROTATION].col(i).dot(d) / s[i],
+            6..=8 if a - SCALE == i => -q[i] / s[i],
+            _ => 0.0,
+        }
+    };
+    let big_q: [[f64; LOCAL]; 3] = std::array::from_fn(|i| std::array::from_fn(|a| dq(i, a)));
+    let g: [DVec3; 3] = std::array::from_fn(|i| {
+        (0..LOCAL).fold(c[i] / s[i], |sum, a| sum + value_gradients[a] * big_q[i][a])
+    });
+    out.gradient = (0..3).fold(DVec3::ZERO, |sum, i| sum + g[i] * phi_q[i]);
+    if !with_derivatives {
+        return out;
+    }
+    let ddr: [[DMat3; 3]; 3] = std::array::from_fn(|k| {
+        std::array::from_fn(|l| {
+            let mut orders = unit(k);
+            orders[l] += 1;
+            factors(orders)
+        })
+    });
+    // ∂²q_i/∂A_a∂A_b, symmetric (τ: 0).
+    let ddq = |i: usize, a: usize, b: usize| -> f64 {
+        let (a, b) = (a.min(b), a.max(b));
+        let si2 = s[i] * s[i];
+        match (a, b) {
+            (0..=2, 3..=5) => -dr[b - ROTATION].col(i)[a] / s[i],
+            (0..=2, 6..=8) if b - SCALE == i => c[i][a] / si2,
+            (3..=5, 3..=5) => ddr[a - ROTATION][b - ROTATION].col(i).dot(d) / s[i],
+            (3..=5, 6..=8) if b - SCALE == i => -dr[a - ROTATION].col(i).dot(d) / si2,
+            (6..=8, 6..=8) if a - SCALE == i && b - SCALE == i => 2.0 * q[i] / si2,
+            _ => 0.0,
+        }
+    };
+    for a in 0..LOCAL {
+        out.dphase[a] = (0..3).map(|i| phi_q[i] * big_q[i][a]).sum();
+        let mut dgradient = DVec3::ZERO;
+        for i in 0..3 {
+            let curvature: f64 = (0..3).map(|j| phi_qq[i][j] * big_q[j][a]).sum();
+            dgradient += g[i] * curvature;
+            if phi_q[i] == 0.0 {
+                continue;
+            }
+            // ∂(c_i / s_i)/∂A_a.
+            let direct = match a {
+                3..=5 => dr[a - ROTATION].col(i) / s[i],
+                6..=8 if a - SCALE == i => -c[i] / (s[i] * s[i]),
+                _ => DVec3::ZERO,
+            };
+            let through = (0..LOCAL).fold(direct, |sum, b| sum + value_gradients[b] * ddq(i, a, b));
+            dgradient += through * phi_q[i];
+        }
+        out.dgradient[a] = dgradient;
     }
     out
 }
@@ -462,5 +675,98 @@ mod tests {
             }
         }
         assert_eq!(checked, blends.len() * 400);
+    }
+
+    #[test]
+    fn the_closed_form_phase_agrees_with_the_dual_numbers() {
+        // Every texture alone without turbulence, attributes from far off the origin to
+        // small scales and whole turns, the attributes' gradients from none to steep: the
+        // phase, its gradient and their derivatives by every local attribute agree with
+        // the nested dual numbers' to 1e-12 of the largest of each (or of 1), on and off
+        // wood's axis.
+        use crate::random::uniform;
+        let params = PatternParams::default();
+        let mut checked = 0;
+        for (b, &kind) in TextureKind::ALL.iter().enumerate() {
+            let blend = [(kind, 1.0, DVec3::ZERO)];
+            for trial in 0..300u64 {
+                let u = |k: u64| uniform(11, b as u64 * 1000 + trial, k);
+                let magnitude = [1e-3, 1.0, 1e3][(trial % 3) as usize];
+                let mut p = DVec3::new(u(0) - 0.5, u(1) - 0.5, u(2) - 0.5) * magnitude * 4.0;
+                let mut a = [0.0; LOCAL];
+                for i in 0..3 {
+                    a[index::OFFSET + i] = (u(3 + i as u64) - 0.5) * magnitude;
+                    a[index::ROTATION + i] = (u(6 + i as u64) - 0.5) * 4.0 * std::f64::consts::PI;
+                    a[index::SCALE + i] = magnitude * (0.05 + u(9 + i as u64));
+                }
+                a[index::TURBULENCE] = u(12);
+                if trial % 7 == 0 {
+                    // On the attributes' own origin: wood's axis.
+                    p = DVec3::new(a[0], a[1], a[2]);
+                }
+                let steepness = [0.0, 0.3, 30.0][(trial % 3) as usize];
+                let gradients: [DVec3; LOCAL] = std::array::from_fn(|m| {
+                    let v = |k: u64| uniform(13, trial * 100 + m as u64, k) - 0.5;
+                    DVec3::new(v(0), v(1), v(2)) * steepness
+                });
+                let dual = dual_local_derivatives(&blend, &params, p, &a, &gradients, false);
+                let closed = local_derivatives(&blend, &params, p, &a, &gradients, false);
+                let (phase, gradient, value) =
+                    local_values(&blend, &params, p, &a, &gradients, false);
+                assert_eq!(
+                    (phase, gradient, value),
+                    (closed.phase, closed.phase_gradient, closed.value)
+                );
+                let (dual_phase, dual_gradient, _) =
+                    dual_local_values(&blend, &params, p, &a, &gradients, false);
+                assert_eq!(dual_phase, dual.phase);
+                assert!(
+                    (dual_gradient - dual.phase_gradient).length()
+                        <= 1e-12 * dual_gradient.length().max(1.0)
+                );
+                let Some(phi) = dual.phase else {
+                    assert_eq!(closed.phase, None, "{kind:?}");
+                    continue;
+                };
+                let near = |x: f64, y: f64, size: f64| (x - y).abs() <= 1e-12 * size.max(1.0);
+                assert!(
+                    near(closed.phase.unwrap(), phi, phi.abs()),
+                    "{kind:?} {p} {a:?}"
+                );
+                let size = dual.phase_gradient.length();
+                assert!(
+                    (closed.phase_gradient - dual.phase_gradient).length() <= 1e-12 * size.max(1.0),
+                    "{kind:?}: {} vs {} at {p} {a:?}",
+                    closed.phase_gradient,
+                    dual.phase_gradient
+                );
+                let size = dual.dphase.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+                for (m, (x, y)) in closed.dphase.iter().zip(&dual.dphase).enumerate() {
+                    assert!(
+                        near(*x, *y, size),
+                        "{kind:?} ∂φ/∂A{m}: {x} vs {y} at {p} {a:?}"
+                    );
+                }
+                let size = dual
+                    .dphase_gradient
+                    .iter()
+                    .fold(0.0f64, |m, d| m.max(d.length()));
+                for (m, (x, y)) in closed
+                    .dphase_gradient
+                    .iter()
+                    .zip(&dual.dphase_gradient)
+                    .enumerate()
+                {
+                    assert!(
+                        (*x - *y).length() <= 1e-12 * size.max(1.0),
+                        "{kind:?} ∂∇φ/∂A{m}: {x} vs {y} at {p} {a:?}"
+                    );
+                }
+                assert!(near(closed.value, dual.value, 1.0));
+                checked += 1;
+            }
+        }
+        // Every vein texture's trials (the checker has no phase).
+        assert_eq!(checked, (TextureKind::ALL.len() - 1) * 300);
     }
 }
