@@ -65,6 +65,22 @@ fn group_points(columns: &[usize], size: usize) -> (Vec<u32>, Vec<usize>) {
     (points, local)
 }
 
+/// The points of `columns` if they are every parameter of each of their points in turn
+/// (`p·size + 0 … p·size + size − 1` for each point p), as a sample's rows have them.
+fn whole_points(columns: &[usize], size: usize) -> Option<Vec<u32>> {
+    if columns.is_empty() || columns.len() % size != 0 {
+        return None;
+    }
+    let points: Vec<u32> = columns
+        .chunks_exact(size)
+        .map(|c| (c[0] / size) as u32)
+        .collect();
+    let whole = columns
+        .chunks_exact(size)
+        .all(|c| c[0] % size == 0 && c.iter().enumerate().all(|(k, &v)| v == c[0] + k));
+    whole.then_some(points)
+}
+
 /// Working space of [`BlockSparse::add_run`], kept from run to run.
 #[derive(Default)]
 struct RunScratch {
@@ -102,25 +118,48 @@ pub struct NormalPlan {
     order: Vec<usize>,
     /// Runs of `order` over the same columns.
     runs: Vec<std::ops::Range<usize>>,
+    /// Of a run whose columns are every parameter of each of its points in turn (as a
+    /// sample's rows are), the block slot of each pair of its points `a ≤ b` (in the
+    /// run's order, row by row: the block of the two points' lower and higher index),
+    /// `block_starts[r]..block_starts[r + 1]`; an empty range for other runs.
+    block_slots: Vec<u32>,
+    /// Where each run's share of `block_slots` starts.
+    block_starts: Vec<usize>,
     /// The blocks, all zero.
     pattern: BlockSparse,
     /// What the plan was made for: the groups, their columns in all, and a hash of them.
     signature: (usize, usize, u64),
 }
 
-/// The groups' count, their columns in all, and a hash of every group's columns (FNV-1a
-/// over the column indices): equal for groups over the same columns in the same order.
+/// The groups' count, their columns in all, and a hash of every group's columns: FNV-1a
+/// over the column indices of each of [`SIGNATURE_PARTS`] runs of groups (in parallel),
+/// then over those hashes. Equal for groups over the same columns in the same order.
 fn signature(groups: &[RowGroup]) -> (usize, usize, u64) {
-    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut columns = 0;
-    for (c, _) in groups {
-        columns += c.len();
-        for &column in c.iter().chain(std::iter::once(&usize::MAX)) {
-            hash = (hash ^ column as u64).wrapping_mul(0x0100_0000_01b3);
-        }
-    }
+    const BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+    let fnv = |hash: u64, value: u64| (hash ^ value).wrapping_mul(0x0100_0000_01b3);
+    let per_part = groups.len().div_ceil(SIGNATURE_PARTS).max(1);
+    let parts: Vec<(usize, u64)> = groups
+        .par_chunks(per_part)
+        .map(|chunk| {
+            let mut hash = BASIS;
+            let mut columns = 0;
+            for (c, _) in chunk {
+                columns += c.len();
+                for &column in c.iter().chain(std::iter::once(&usize::MAX)) {
+                    hash = fnv(hash, column as u64);
+                }
+            }
+            (columns, hash)
+        })
+        .collect();
+    let columns = parts.iter().map(|p| p.0).sum();
+    let hash = parts.iter().fold(BASIS, |hash, p| fnv(hash, p.1));
     (groups.len(), columns, hash)
 }
+
+/// Runs of groups hashed apart for a [`signature`]: a fixed number, so that the hash does
+/// not depend on the threads.
+const SIGNATURE_PARTS: usize = 16;
 
 impl NormalPlan {
     /// The plan of `groups`, for `points` control points of `size` parameters each.
@@ -141,9 +180,33 @@ impl NormalPlan {
         }
         let sets = runs.iter().map(|run| groups[order[run.start]].0);
         let pattern = BlockSparse::pattern(sets, points, size);
+        let slots: Vec<Vec<u32>> = runs
+            .par_iter()
+            .map(|run| {
+                let Some(points) = whole_points(groups[order[run.start]].0, size) else {
+                    return Vec::new();
+                };
+                let mut slots = Vec::with_capacity(points.len() * (points.len() + 1) / 2);
+                for (a, &pa) in points.iter().enumerate() {
+                    for &pb in &points[a..] {
+                        let slot = pattern.slot(pa.min(pb), pa.max(pb));
+                        let slot = slot.expect("the pattern holds every pair of a group");
+                        slots.push(u32::try_from(slot).expect("fewer than 2³² blocks"));
+                    }
+                }
+                slots
+            })
+            .collect();
+        let mut block_starts = Vec::with_capacity(runs.len() + 1);
+        block_starts.push(0);
+        for run in &slots {
+            block_starts.push(block_starts.last().unwrap() + run.len());
+        }
         Self {
             order,
             runs,
+            block_slots: slots.concat(),
+            block_starts,
             pattern,
             signature: signature(groups),
         }
@@ -159,16 +222,17 @@ impl NormalPlan {
     pub fn normal_matrix(&self, groups: &[RowGroup]) -> BlockSparse {
         let mut matrix = self.pattern.clone();
         let per_part = self.runs.len().div_ceil(SUM_PARTS).max(1);
-        let parts: Vec<Vec<f64>> = self
-            .runs
+        let runs: Vec<(usize, &std::ops::Range<usize>)> = self.runs.iter().enumerate().collect();
+        let parts: Vec<Vec<f64>> = runs
             .par_chunks(per_part)
             .map(|chunk| {
                 let mut sum = vec![0.0; matrix.values.len()];
                 let mut scratch = RunScratch::default();
-                for run in chunk {
+                for &(r, run) in chunk {
                     let columns = groups[self.order[run.start]].0;
                     let jacobians = self.order[run.clone()].iter().map(|&i| groups[i].1);
-                    matrix.add_run(&mut sum, &mut scratch, columns, jacobians);
+                    let slots = &self.block_slots[self.block_starts[r]..self.block_starts[r + 1]];
+                    matrix.add_run(&mut sum, &mut scratch, columns, jacobians, slots);
                 }
                 sum
             })
@@ -240,14 +304,74 @@ impl BlockSparse {
     }
 
     /// Adds `Σ J_Gᵀ J_G` over groups of the same `columns` (their Jacobians `jacobians`)
-    /// into `values` (laid out as `self.values`); `scratch` is working space.
+    /// into the blocks on and above the diagonal of `values` (laid out as `self.values`);
+    /// `block_slots` are the plan's for the run (empty where its columns are not whole
+    /// points), `scratch` is working space.
     fn add_run<'g>(
         &self,
         values: &mut [f64],
         scratch: &mut RunScratch,
         columns: &[usize],
         jacobians: impl Iterator<Item = &'g [f64]>,
+        block_slots: &[u32],
     ) {
+        let width = columns.len();
+        // The run's own Σ J_Gᵀ J_G first, its upper triangle in contiguous rows
+        // (vectorised), then added into the blocks once, however many rows it has.
+        let local_h = &mut scratch.local_h;
+        local_h.clear();
+        local_h.resize(width * width, 0.0);
+        for row in jacobians.flat_map(|j| j.chunks_exact(width)) {
+            crate::tcf::simd::add_upper_outer_product(local_h, row);
+        }
+        if block_slots.is_empty() {
+            self.scatter(values, scratch, columns);
+        } else {
+            self.scatter_blocks(values, &scratch.local_h, columns, block_slots);
+        }
+    }
+
+    /// Adds the local upper triangle `local_h` of a run over whole points (`columns`,
+    /// [`whole_points`]) into the blocks `block_slots` of each pair of its points, block
+    /// by block.
+    fn scatter_blocks(
+        &self,
+        values: &mut [f64],
+        local_h: &[f64],
+        columns: &[usize],
+        block_slots: &[u32],
+    ) {
+        let (size, s2, width) = (self.size, self.size * self.size, columns.len());
+        let point = |e: usize| columns[e * size] / size;
+        let g = width / size;
+        let mut slots = block_slots.iter();
+        for pa in 0..g {
+            for pb in pa..g {
+                let slot = *slots.next().expect("a slot per pair") as usize;
+                let block = &mut values[slot * s2..(slot + 1) * s2];
+                // Entry (a, b) of the local matrix is the block's (ka, kb), or (kb, ka)
+                // where the run holds the higher point first.
+                let flipped = point(pa) > point(pb);
+                for ka in 0..size {
+                    let a = pa * size + ka;
+                    for kb in 0..size {
+                        let b = pb * size + kb;
+                        let value = local_h[a.min(b) * width + a.max(b)];
+                        let place = if flipped {
+                            kb * size + ka
+                        } else {
+                            ka * size + kb
+                        };
+                        block[place] += value;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds the local upper triangle of a run over any `columns` (scratch.local_h) into
+    /// the blocks on and above the diagonal, entry by entry.
+    fn scatter(&self, values: &mut [f64], scratch: &mut RunScratch, columns: &[usize]) {
         let width = columns.len();
         let (points, local) = group_points(columns, self.size);
         let (g, s2) = (points.len(), self.size * self.size);
@@ -288,13 +412,6 @@ impl BlockSparse {
             );
         }
         target_starts.push(targets.len());
-        // The run's own Σ J_Gᵀ J_G first, its upper triangle in contiguous rows
-        // (vectorised), then added into the blocks once, however many rows it has.
-        local_h.clear();
-        local_h.resize(width * width, 0.0);
-        for row in jacobians.flat_map(|j| j.chunks_exact(width)) {
-            crate::tcf::simd::add_upper_outer_product(local_h, row);
-        }
         for (a, (&pa, &k)) in local.iter().zip(within.iter()).enumerate() {
             let base = k * self.size;
             for &(b, t) in &targets[target_starts[pa]..target_starts[pa + 1]] {
