@@ -68,7 +68,7 @@ fn group_points(columns: &[usize], size: usize) -> (Vec<u32>, Vec<usize>) {
 /// The points of `columns` if they are every parameter of each of their points in turn
 /// (`p·size + 0 … p·size + size − 1` for each point p), as a sample's rows have them.
 fn whole_points(columns: &[usize], size: usize) -> Option<Vec<u32>> {
-    if columns.is_empty() || columns.len() % size != 0 {
+    if columns.is_empty() || !columns.len().is_multiple_of(size) {
         return None;
     }
     let points: Vec<u32> = columns
@@ -77,7 +77,7 @@ fn whole_points(columns: &[usize], size: usize) -> Option<Vec<u32>> {
         .collect();
     let whole = columns
         .chunks_exact(size)
-        .all(|c| c[0] % size == 0 && c.iter().enumerate().all(|(k, &v)| v == c[0] + k));
+        .all(|c| c[0].is_multiple_of(size) && c.iter().enumerate().all(|(k, &v)| v == c[0] + k));
     whole.then_some(points)
 }
 
