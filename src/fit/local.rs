@@ -1,7 +1,9 @@
 //! The TCF at one surface point as a function of its interpolated attributes, with the
-//! derivatives the estimator needs, by nested forward-mode dual numbers: the inner dual
-//! carries ∂/∂P (so the phase gradient ∇φ includes the attributes' own gradients ∇A, the
-//! weights' gradient), the outer one ∂/∂A.
+//! derivatives the estimator needs: in closed form where the phase is a function of the
+//! texture point alone ([`closed_form_phase`]; and the value always, [`local_value`]),
+//! otherwise by nested forward-mode dual numbers: the inner dual carries ∂/∂P (so the
+//! phase gradient ∇φ includes the attributes' own gradients ∇A, the weights' gradient),
+//! the outer one ∂/∂A.
 //!
 //! A control point j enters only through `A = Σ_i w_i A_i` and `∇A = Σ_i ∇w_i A_i`, so
 //! with these local derivatives
