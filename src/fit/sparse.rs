@@ -15,7 +15,7 @@ use std::sync::{Arc, OnceLock};
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{MatMut, Side};
 use rayon::prelude::*;
 
@@ -39,9 +39,10 @@ pub struct BlockSparse {
     neighbours: Vec<u32>,
     /// The blocks, `size × size` row-major each, in the order of `neighbours`.
     values: Vec<f64>,
-    /// The symbolic Cholesky factorisation of the pattern, shared by the matrices of one
-    /// pattern (`None` inside where faer could not make it).
-    symbolic: Arc<OnceLock<Option<SymbolicLlt<usize>>>>,
+    /// The pattern's lower triangle, column by column, and its symbolic Cholesky
+    /// factorisation, shared by the matrices of one pattern (made at the first
+    /// factorisation; the factorisation `None` where faer could not make it).
+    symbolic: Arc<OnceLock<Factorisation>>,
 }
 
 /// The control points of a group's columns (distinct, in order of first appearance) and
@@ -97,6 +98,18 @@ struct RunScratch {
     target_starts: Vec<usize>,
     /// The group's local `JᵀJ`.
     local_h: Vec<f64>,
+}
+
+/// What the factorisations of one pattern share: its lower triangle as a compressed
+/// sparse column structure (the diagonal first in every column, rows sorted; every entry
+/// of every stored block, and the diagonal of points no group sees) with the place of each
+/// entry in the blocks' values, and the symbolic Cholesky factorisation of that structure.
+#[derive(Debug)]
+struct Factorisation {
+    structure: SymbolicSparseColMat<usize>,
+    /// Each entry's index in `values` (`None` for the diagonal of a point no group sees).
+    sources: Vec<Option<usize>>,
+    symbolic: Option<SymbolicLlt<usize>>,
 }
 
 /// Matrices are equal when their blocks are, whatever either has factorised.
@@ -523,47 +536,82 @@ impl BlockSparse {
 
     /// The sparse Cholesky factor of `self + diag(shift)`, `held` rows and columns replaced
     /// by the identity's. The pattern is every stored block's whatever is held (held
-    /// entries are zeros), so its symbolic factorisation (the fill-reducing ordering and
-    /// the factor's structure) is made once per pattern and shared by every matrix of it.
+    /// entries are zeros), so its column structure and symbolic factorisation (the
+    /// fill-reducing ordering and the factor's structure) are made once per pattern and
+    /// shared by every matrix of it.
     fn factor(&self, shift: &[f64], held: &[bool]) -> Option<Llt<usize, f64>> {
         let n = self.len();
         assert!(shift.len() == n && held.len() == n, "lengths");
-        let (size, s2) = (self.size, self.size * self.size);
-        let diagonal = |r: usize, value: f64| if held[r] { 1.0 } else { value + shift[r] };
-        let mut entries = Vec::with_capacity(self.values.len() / 2 + n);
-        for i in 0..self.starts.len() - 1 {
-            for k in self.starts[i]..self.starts[i + 1] {
-                let j = self.neighbours[k] as usize;
-                if j > i {
-                    break;
+        let shared = self.symbolic.get_or_init(|| self.factorisation());
+        let structure = shared.structure.as_ref();
+        let (starts, rows) = (structure.col_ptr(), structure.row_idx());
+        let mut values: Vec<f64> = shared
+            .sources
+            .iter()
+            .map(|s| s.map_or(0.0, |s| self.values[s]))
+            .collect();
+        for c in 0..n {
+            let column = starts[c]..starts[c + 1];
+            // The diagonal first.
+            values[column.start] = if held[c] {
+                1.0
+            } else {
+                values[column.start] + shift[c]
+            };
+            for e in column.start + 1..column.end {
+                if held[c] || held[rows[e]] {
+                    values[e] = 0.0;
                 }
-                let block = &self.values[k * s2..(k + 1) * s2];
-                for a in 0..size {
-                    let r = i * size + a;
-                    for c in (j * size..(j + 1) * size).filter(|&c| c <= r) {
-                        let value = block[a * size + c - j * size];
-                        let value = match (r == c, held[r] || held[c]) {
-                            (true, _) => diagonal(r, value),
-                            (false, true) => 0.0,
-                            (false, false) => value,
-                        };
-                        entries.push(Triplet::new(r, c, value));
+            }
+        }
+        let symbolic = shared.symbolic.clone()?;
+        let matrix = SparseColMatRef::new(structure, &values);
+        Llt::try_new_with_symbolic(symbolic, matrix, Side::Lower).ok()
+    }
+
+    /// The pattern's lower triangle by columns, where each entry comes from, and its
+    /// symbolic factorisation: entry `(r, c)`, `r ≥ c`, is entry `(r, c)` of the block of
+    /// r's point and c's.
+    fn factorisation(&self) -> Factorisation {
+        let (n, size, s2) = (self.len(), self.size, self.size * self.size);
+        let mut starts = Vec::with_capacity(n + 1);
+        let mut rows = Vec::new();
+        let mut sources = Vec::new();
+        for i in 0..self.starts.len() - 1 {
+            let neighbours = &self.neighbours[self.starts[i]..self.starts[i + 1]];
+            let below: Vec<u32> = neighbours
+                .iter()
+                .copied()
+                .filter(|&j| j as usize >= i)
+                .collect();
+            for k in 0..size {
+                let c = i * size + k;
+                starts.push(rows.len());
+                // A point no group sees has no diagonal block: its diagonal is the shift's.
+                if below.first() != Some(&(i as u32)) {
+                    rows.push(c);
+                    sources.push(None);
+                }
+                for &j in &below {
+                    let slot = self.slot(j, i as u32).expect("the pattern is symmetric");
+                    for a in 0..size {
+                        let r = j as usize * size + a;
+                        if r >= c {
+                            rows.push(r);
+                            sources.push(Some(slot * s2 + a * size + k));
+                        }
                     }
                 }
             }
-            // A point no group sees has no diagonal block: its diagonal is the shift alone.
-            if self.slot(i as u32, i as u32).is_none() {
-                entries.extend(
-                    (i * size..(i + 1) * size).map(|r| Triplet::new(r, r, diagonal(r, 0.0))),
-                );
-            }
         }
-        let matrix = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries).ok()?;
-        let symbolic = self
-            .symbolic
-            .get_or_init(|| SymbolicLlt::try_new(matrix.symbolic(), Side::Lower).ok())
-            .clone()?;
-        Llt::try_new_with_symbolic(symbolic, matrix.as_ref(), Side::Lower).ok()
+        starts.push(rows.len());
+        let structure = SymbolicSparseColMat::new_checked(n, n, starts, None, rows);
+        let symbolic = SymbolicLlt::try_new(structure.as_ref(), Side::Lower).ok();
+        Factorisation {
+            structure,
+            sources,
+            symbolic,
+        }
     }
 
     /// `self · v`, block row by block row (in parallel; each row summed in a fixed order).
