@@ -7,8 +7,10 @@
 //! solves the damped normal equations by a sparse Cholesky factorisation: forming it costs
 //! one pass over the Jacobian, and the factor's fill stays small, since control points
 //! only meet their neighbours. What depends on the residuals' columns alone (which blocks
-//! exist, how the row groups fall into runs of equal columns, the symbolic factorisation)
-//! is made once per stage ([`NormalPlan`]) and kept while the columns stay.
+//! exist, how the row groups fall into runs of equal columns, the block of each pair of a
+//! run's points, the lower triangle's column structure and its symbolic factorisation)
+//! is made once per stage ([`NormalPlan`], the pattern's `Factorisation`) and kept while
+//! the columns stay.
 
 use std::collections::HashSet;
 use std::sync::{Arc, OnceLock};
@@ -42,7 +44,7 @@ pub struct BlockSparse {
     /// The pattern's lower triangle, column by column, and its symbolic Cholesky
     /// factorisation, shared by the matrices of one pattern (made at the first
     /// factorisation; the factorisation `None` where faer could not make it).
-    symbolic: Arc<OnceLock<Factorisation>>,
+    factorisation: Arc<OnceLock<Factorisation>>,
 }
 
 /// The control points of a group's columns (distinct, in order of first appearance) and
@@ -303,7 +305,7 @@ impl BlockSparse {
             starts,
             neighbours,
             values,
-            symbolic: Arc::default(),
+            factorisation: Arc::default(),
         }
     }
 
@@ -542,7 +544,7 @@ impl BlockSparse {
     fn factor(&self, shift: &[f64], held: &[bool]) -> Option<Llt<usize, f64>> {
         let n = self.len();
         assert!(shift.len() == n && held.len() == n, "lengths");
-        let shared = self.symbolic.get_or_init(|| self.factorisation());
+        let shared = self.factorisation.get_or_init(|| self.factorisation());
         let structure = shared.structure.as_ref();
         let (starts, rows) = (structure.col_ptr(), structure.row_idx());
         let mut values: Vec<f64> = shared
