@@ -337,7 +337,9 @@ impl GeometricProblem<'_> {
 
 impl NormalEquations for GeometricProblem<'_> {
     fn cost(&self, x: &DVector<f64>) -> Result<f64, argmin::core::Error> {
-        let cost: f64 = self.rows(x, false).iter().map(|b| b.cost).sum();
+        let blocks = self.rows(x, false);
+        let cost: f64 = blocks.iter().map(|b| b.cost).sum();
+        drop_in_parallel(blocks);
         Ok(if cost.is_finite() {
             cost
         } else {
@@ -369,6 +371,8 @@ impl NormalEquations for GeometricProblem<'_> {
             } else {
                 BlockSparse::normal_matrix(&groups, p / size, size)
             };
+            drop(groups);
+            drop_in_parallel(blocks);
             return Ok(Linearisation {
                 cost,
                 residuals,
@@ -402,6 +406,12 @@ impl NormalEquations for GeometricProblem<'_> {
             evaluation_seconds,
         })
     }
+}
+
+/// Frees the residual blocks on every thread: hundreds of thousands of them, each with its
+/// own vectors, are otherwise freed one by one on the caller's.
+fn drop_in_parallel(blocks: Vec<Rows>) {
+    blocks.into_par_iter().for_each(drop);
 }
 
 /// Parts the residual blocks are split into for a sum: a fixed number, not one per
