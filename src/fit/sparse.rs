@@ -826,6 +826,16 @@ mod tests {
     }
 
     #[test]
+    fn only_columns_of_whole_points_in_turn_are_summed_block_by_block() {
+        assert_eq!(whole_points(&[3, 4, 5, 0, 1, 2], 3), Some(vec![1, 0]));
+        // Out of order within a point, a part of a point, a point's columns split.
+        assert_eq!(whole_points(&[3, 5, 4], 3), None);
+        assert_eq!(whole_points(&[4], 3), None);
+        assert_eq!(whole_points(&[4, 5, 6], 3), None);
+        assert_eq!(whole_points(&[], 3), None);
+    }
+
+    #[test]
     fn points_no_group_sees_have_empty_rows() {
         let sparse = BlockSparse::normal_matrix(&[(&[3, 2], &[2.0, 1.0])], 3, 2);
         assert_eq!(sparse.stored_blocks(), 1);
