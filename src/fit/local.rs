@@ -389,11 +389,14 @@ pub fn closed_form_phase(
     };
     let unit = |k: usize| std::array::from_fn::<usize, 3, _>(|axis| usize::from(axis == k));
     let dr: [DMat3; 3] = std::array::from_fn(|k| factors(unit(k)));
+    // (∂c_i/∂r_k) · (P − T), by angle k and column i.
+    let turned: [[f64; 3]; 3] =
+        std::array::from_fn(|k| std::array::from_fn(|i| dr[k].col(i).dot(d)));
     // ∂q_i/∂A_a (τ: 0).
     let dq = |i: usize, a: usize| -> f64 {
         match a {
             0..=2 => -c[i][a] / s[i],
-            3..=5 => dr[a - ROTATION].col(i).dot(d) / s[i],
+            3..=5 => turned[a - ROTATION][i] / s[i],
             6..=8 if a - SCALE == i => -q[i] / s[i],
             _ => 0.0,
         }
@@ -406,13 +409,16 @@ pub fn closed_form_phase(
     if !with_derivatives {
         return out;
     }
-    let ddr: [[DMat3; 3]; 3] = std::array::from_fn(|k| {
-        std::array::from_fn(|l| {
+    // (∂²c_i/∂r_k∂r_l) · (P − T) for k ≤ l, by angles and column (the rest unused).
+    let mut turned_twice = [[[0.0; 3]; 3]; 3];
+    for k in 0..3 {
+        for l in k..3 {
             let mut orders = unit(k);
             orders[l] += 1;
-            factors(orders)
-        })
-    });
+            let m = factors(orders);
+            turned_twice[k][l] = std::array::from_fn(|i| m.col(i).dot(d));
+        }
+    }
     // ∂²q_i/∂A_a∂A_b, symmetric (τ: 0).
     let ddq = |i: usize, a: usize, b: usize| -> f64 {
         let (a, b) = (a.min(b), a.max(b));
@@ -420,8 +426,8 @@ pub fn closed_form_phase(
         match (a, b) {
             (0..=2, 3..=5) => -dr[b - ROTATION].col(i)[a] / s[i],
             (0..=2, 6..=8) if b - SCALE == i => c[i][a] / si2,
-            (3..=5, 3..=5) => ddr[a - ROTATION][b - ROTATION].col(i).dot(d) / s[i],
-            (3..=5, 6..=8) if b - SCALE == i => -dr[a - ROTATION].col(i).dot(d) / si2,
+            (3..=5, 3..=5) => turned_twice[a - ROTATION][b - ROTATION][i] / s[i],
+            (3..=5, 6..=8) if b - SCALE == i => -turned[a - ROTATION][i] / si2,
             (6..=8, 6..=8) if a - SCALE == i && b - SCALE == i => 2.0 * q[i] / si2,
             _ => 0.0,
         }
