@@ -411,12 +411,12 @@ pub fn closed_form_phase(
     }
     // (∂²c_i/∂r_k∂r_l) · (P − T) for k ≤ l, by angles and column (the rest unused).
     let mut turned_twice = [[[0.0; 3]; 3]; 3];
-    for k in 0..3 {
-        for l in k..3 {
+    for (k, by_k) in turned_twice.iter_mut().enumerate() {
+        for (l, by_kl) in by_k.iter_mut().enumerate().skip(k) {
             let mut orders = unit(k);
             orders[l] += 1;
             let m = factors(orders);
-            turned_twice[k][l] = std::array::from_fn(|i| m.col(i).dot(d));
+            *by_kl = std::array::from_fn(|i| m.col(i).dot(d));
         }
     }
     // ∂²q_i/∂A_a∂A_b, symmetric (τ: 0).
