@@ -1412,3 +1412,135 @@ fn every_iterative_stage_accounts_for_its_time() {
     }
     assert!(profiled >= 2, "{}", summary["stages"]);
 }
+
+/// `n` sine points on the unit sphere (Fibonacci lattice, radius half their spacing) whose
+/// vein normals turn smoothly over it (`rz = 60 x + 40 y`, `ry = 30 z` degrees), with the
+/// start's rotations moved off the truth by up to ±`off` degrees (seeded): the truth and
+/// the start, as JSON.
+fn many_turning_points(n: u32, off: f64, seed: u64) -> (String, String) {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let radius = 0.5 * (4.0 * std::f64::consts::PI / f64::from(n)).sqrt();
+    let mut state = seed;
+    // splitmix64: a uniform number in [−1, 1).
+    let mut uniform = move || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    };
+    let (mut truth, mut start) = (Vec::new(), Vec::new());
+    for i in 0..n {
+        let z = 1.0 - 2.0 * (f64::from(i) + 0.5) / f64::from(n);
+        let r = (1.0 - z * z).sqrt();
+        let (x, y) = (
+            r * (golden * f64::from(i)).cos(),
+            r * (golden * f64::from(i)).sin(),
+        );
+        let (ry, rz) = (30.0 * z, 60.0 * x + 40.0 * y);
+        let point = |ry: f64, rz: f64| {
+            format!(
+                r#"{{"position": [{x}, {y}, {z}], "texture": "sine", "rotation": [0, {ry}, {rz}], "scale": [0.15, 0.15, 0.15]}}"#
+            )
+        };
+        truth.push(point(ry, rz));
+        start.push(point(ry + off * uniform(), rz + off * uniform()));
+    }
+    let set = |points: Vec<String>| {
+        format!(
+            r#"{{"order": 2, "radius": {radius}, "control_points": [{}]}}"#,
+            points.join(",")
+        )
+    };
+    (set(truth), set(start))
+}
+
+/// The unit sphere seen by twelve 640 × 480 cameras 3.5 away, spread over every side
+/// (Fibonacci directions); `controls` and `project` as given.
+fn sphere_seen_all_round(dir: &Path, controls: &str, project: &str) {
+    std::fs::write(
+        dir.join("mesh.obj"),
+        crate::common::uv_sphere_obj(96, 48, 0.0),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("cameras.txt"),
+        "1 PINHOLE 640 480 550 550 320 240\n",
+    )
+    .unwrap();
+    let mut images = String::new();
+    for i in 0..12 {
+        let z = 1.0 - 2.0 * (f64::from(i) + 0.5) / 12.0;
+        let a = std::f64::consts::PI * (3.0 - 5f64.sqrt()) * f64::from(i);
+        let r = (1.0 - z * z).sqrt();
+        let centre = 3.5 * glam::DVec3::new(r * a.cos(), r * a.sin(), z);
+        let (q, t) = crate::common::look_at(centre, glam::DVec3::ZERO);
+        images += &format!(
+            "{} {} {} {} {} {} {} {} 1 view{i:02}.png\n\n",
+            i + 1,
+            q.w,
+            q.x,
+            q.y,
+            q.z,
+            t.x,
+            t.y,
+            t.z
+        );
+    }
+    std::fs::write(dir.join("images.txt"), images).unwrap();
+    std::fs::write(dir.join("controls.json"), controls).unwrap();
+    std::fs::write(dir.join("project.json"), project).unwrap();
+}
+
+#[test]
+fn a_noisy_start_of_many_points_is_run_stiff_first_and_ends_in_a_lower_minimum() {
+    // 300 points, few strokes each, every rotation off by its own error of up to 10°: the
+    // errors' differences twist the veins between neighbours, and the directions' solve
+    // from there stops in a minimum those twists leave. Run first at a stiff smoothness,
+    // then at the project's own, it ends lower on the project's own cost and is kept.
+    for seed in [1, 2] {
+        let (truth_json, start_json) = many_turning_points(300, 10.0, seed);
+        let dir = tempfile::tempdir().unwrap();
+        sphere_seen_all_round(
+            dir.path(),
+            &truth_json,
+            r#"{"fit": ["rotation"], "annotations": {"jitter_px": 0.5, "max_strokes": 100},
+                "solver": {"nearest": 16, "global_start": false, "smoothness_weight": 1,
+                           "photometric_weight": 0}}"#,
+        );
+        let data = dir.path().join("data");
+        simulate(dir.path(), &data);
+        std::fs::write(data.join("controls.json"), &start_json).unwrap();
+        let out = dir.path().join("fit");
+        let summary = fit_quietly(&data, &out);
+        let stage = |name: &str| {
+            summary["stages"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|s| s["name"].as_str().unwrap().starts_with(name))
+                .unwrap_or_else(|| panic!("no stage {name}: {summary}"))
+                .clone()
+        };
+        let plain = stage("directions (not kept)");
+        let stiff = stage("directions at 1000× the smoothness");
+        let continued = stage("directions after a stiff run");
+        assert!(stiff["name"].as_str().unwrap().ends_with("(not kept)"));
+        let (plain_cost, continued_cost) = (
+            plain["end_cost"].as_f64().unwrap(),
+            continued["end_cost"].as_f64().unwrap(),
+        );
+        assert!(
+            continued_cost < 0.95 * plain_cost,
+            "seed {seed}: {continued_cost} against {plain_cost}"
+        );
+        let truth = tcf::tcf::ControlSet::read(&data.join("truth.json")).unwrap();
+        let start = tcf::tcf::ControlSet::read(&data.join("controls.json")).unwrap();
+        let fitted = tcf::tcf::ControlSet::read(&out.join("controls.json")).unwrap();
+        let (before, after) = (
+            median(&axis_errors(&truth, &start)),
+            median(&axis_errors(&truth, &fitted)),
+        );
+        assert!(after < 0.5 * before, "seed {seed}: {before}° → {after}°");
+    }
+}

@@ -10,6 +10,15 @@
 //! costs differ by noise and the scatter's candidates, chosen across the surface, are the
 //! better guess. It comes after the start, whose normals it needs within its basin, and
 //! before the periods, which read the strokes' spacing along the normals it finds.
+//!
+//! Where the project asks for smoothness, the first start is also run stiff first: at
+//! [`STIFF_SMOOTHNESS`] times the project's smoothness weight, then at the project's own
+//! from there, and that end competes with the others on the project's cost. A start whose
+//! points are each off by their own error turns the veins between them (the texture's
+//! direction follows the attributes' gradient, which the errors' differences make), and with
+//! hundreds of points the directions' cost is full of minima those twists leave; the stiff
+//! run takes the differences out first. The competition keeps a run that unwound a real
+//! winding from being kept.
 
 use crate::error::Result;
 use crate::project::Levels;
@@ -22,6 +31,12 @@ use crate::fit::summary::{NOT_KEPT, StageSummary};
 /// Share of the cost a later start's end must save to be kept over an earlier one's (here
 /// on the directions' cost; the periods stage prices the ends again on the crests').
 pub const SECOND_START_GAIN: f64 = 0.05;
+
+/// Factor on the project's smoothness weight for the stiff run before the continuation
+/// from the first start. On 300 / 1 000 / 2 000 points from ±10° starts
+/// (`scripts/fit_scaling.py`), 1 000 gave median axis errors of 0.04° / 0.36° / 3.6°
+/// against 0.05° / 1.30° / 10.4° without it; 100 gave 0.55° at 1 000 points.
+pub const STIFF_SMOOTHNESS: f64 = 1000.0;
 
 /// The directions stage at one level of the turbulence schedule (the first).
 pub struct Directions {
@@ -36,22 +51,52 @@ impl Stage for Directions {
         let name = format!("directions{}", self.octave.suffix());
         // The starts, in order of preference: the strokes' scatter, their robust axes and
         // a lattice, and the photographs' field.
-        // (name, start, whether its scales are the field's, whether it is the field's own)
-        let mut starts: Vec<(String, ControlSet, bool, bool)> =
-            vec![(name.clone(), state.set.clone(), false, false)];
+        let smoothness = fit.solver().smoothness_weight;
+        let mut starts: Vec<Start> = vec![Start::plain(name.clone(), state.set.clone())];
+        if smoothness > 0.0 {
+            starts.push(Start {
+                stiff: true,
+                ..Start::plain(format!("{name} after a stiff run"), state.set.clone())
+            });
+        }
         if let Some(second) = state.second_start.take() {
             let label = format!("{name} from the robust axes and a lattice");
-            starts.push((label, second.set, false, false));
+            starts.push(Start::plain(label, second.set));
         }
         if let Some(field) = state.field_start.clone() {
-            let label = format!("{name} from the photographs");
-            starts.push((label, field, state.field_scaled, true));
+            starts.push(Start {
+                field_scales: state.field_scaled,
+                field_own: true,
+                ..Start::plain(format!("{name} from the photographs"), field)
+            });
         }
         let mut kept = 0;
+        // The runs' summaries with their ends; a stiff run's own summary precedes its
+        // continuation's and is never kept.
         let mut runs: Vec<(StageSummary, ControlSet, bool)> = Vec::new();
-        for (i, (label, start, field_scales, field_own)) in starts.into_iter().enumerate() {
+        let mut stiff_runs: Vec<(usize, StageSummary)> = Vec::new();
+        for (i, start) in starts.into_iter().enumerate() {
             if i > 0 && fit.control.interrupted() {
                 break;
+            }
+            let Start {
+                label,
+                set: mut start,
+                field_scales,
+                field_own,
+                stiff,
+            } = start;
+            if stiff {
+                let mut problem = fit.problem(&fields, &start, Some(Levels::Free), octaves);
+                problem.settings.smoothness_weight = STIFF_SMOOTHNESS * smoothness;
+                let label = format!("{name} at {STIFF_SMOOTHNESS}× the smoothness");
+                let (x, mut summary) = fit.solve(&label, &problem)?;
+                summary.name.push_str(NOT_KEPT);
+                start = problem.set_at(&x);
+                stiff_runs.push((runs.len(), summary));
+                if fit.control.interrupted() {
+                    break;
+                }
             }
             let problem = fit.problem(&fields, &start, Some(Levels::Free), octaves);
             let (x, summary) = fit.solve(&label, &problem)?;
@@ -68,6 +113,9 @@ impl Stage for Directions {
         }
         state.direction_ends.clear();
         for (i, (mut summary, end, field_scales)) in runs.into_iter().enumerate() {
+            if let Some(at) = stiff_runs.iter().position(|(before, _)| *before == i) {
+                state.log.push(stiff_runs.swap_remove(at).1);
+            }
             if i == kept {
                 state.set = end.clone();
             } else {
@@ -81,7 +129,38 @@ impl Stage for Directions {
             });
             state.log.push(summary);
         }
+        // A stiff run whose continuation was interrupted.
+        for (_, summary) in stiff_runs {
+            state.log.push(summary);
+        }
         state.free = fields;
         Ok(state)
+    }
+}
+
+/// One start of the directions stage.
+struct Start {
+    /// Its summary's name.
+    label: String,
+    /// The set it starts from.
+    set: ControlSet,
+    /// Whether its scales are the photographs' field's.
+    field_scales: bool,
+    /// Whether it is the photographs' field's own set.
+    field_own: bool,
+    /// Whether it runs at [`STIFF_SMOOTHNESS`] times the smoothness weight first.
+    stiff: bool,
+}
+
+impl Start {
+    /// From `set`, scales its own, run once.
+    fn plain(label: String, set: ControlSet) -> Self {
+        Self {
+            label,
+            set,
+            field_scales: false,
+            field_own: false,
+            stiff: false,
+        }
     }
 }
