@@ -141,7 +141,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
     } else if !control.interrupted() {
         state.colour_explained = stages::colours::geometry_against_pixels(fit, &state);
     }
-    let verdict = verdict::judge(
+    let mut verdict = verdict::judge(
         fit.points(),
         &fit.observations,
         &photos,
@@ -150,6 +150,7 @@ pub fn fit(dataset: &Dataset, control: &FitControl) -> Result<FitOutcome> {
         state.field_start.is_some(),
         solver.level_scale_px,
     );
+    verdict.suggest_smoothness(fit.points(), solver.smoothness_weight);
     Ok(outcome(fit, state, against_truth, photos, verdict, clock))
 }
 

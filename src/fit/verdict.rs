@@ -109,7 +109,8 @@ pub const MIN_REGION_VARIANCE: f64 = 0.25;
 pub struct Verdict {
     /// Whether the fitted set explains the strokes and the photographs.
     pub explained: bool,
-    /// One sentence per test that failed.
+    /// One sentence per test that failed, and one saying what setting would help where
+    /// [`Verdict::suggest_smoothness`] finds one.
     pub reasons: Vec<String>,
     /// Strokes with samples on the object.
     pub strokes: usize,
@@ -281,6 +282,33 @@ pub fn judge(
     }
 }
 
+/// Control points from which a set fitted without a smoothness prior is told, where the
+/// verdict names some of them, that a prior would hold them. On the scaling study's 300
+/// points (`scripts/fit_scaling.py`'s dataset, 550 strokes) `smoothness_weight` 0 ended at
+/// 0.10° with 6 points more than 20° off and 9 named; 1 at 0.04°, none off, explained.
+pub const MANY_POINTS: usize = 100;
+
+impl Verdict {
+    /// Where the set does not explain its data, has at least [`MANY_POINTS`] control
+    /// points, names some and was fitted with `smoothness_weight` 0, a further reason
+    /// saying what would hold them.
+    pub fn suggest_smoothness(&mut self, points: usize, smoothness_weight: f64) {
+        if !self.explained
+            && points >= MANY_POINTS
+            && smoothness_weight == 0.0
+            && !self.control_points.is_empty()
+        {
+            self.reasons.push(format!(
+                "{} of the {points} control points are named and solver.smoothness_weight is \
+                 0: nothing holds a point that few strokes see to its neighbours; a \
+                 smoothness weight (1, say) does, and the directions are then also run stiff \
+                 first",
+                self.control_points.len()
+            ));
+        }
+    }
+}
+
 /// The control points most of whose strokes are unexplained: each stroke counts for the
 /// point with the largest summed weight over its samples.
 fn disagreeing_points(
@@ -348,6 +376,35 @@ mod tests {
             regions,
         };
         judge(3, &observations, &[], &[], Some(colour), true, 1.5)
+    }
+
+    #[test]
+    fn many_points_named_without_a_smoothness_prior_are_told_of_one() {
+        let failing: Vec<RegionColour> = (0..6).map(|j| region(j, 0.2)).collect();
+        let mut v = on_colours(0.9, failing.clone());
+        let before = v.reasons.len();
+        v.suggest_smoothness(300, 0.0);
+        assert_eq!(v.reasons.len(), before + 1);
+        assert!(!v.explained);
+        assert!(
+            v.reasons[before].contains("solver.smoothness_weight"),
+            "{:?}",
+            v.reasons
+        );
+        // Not with a prior, nor for a few points, nor where no point is named, nor where
+        // the set explains its data.
+        let mut explained_naming_one = on_colours(0.9, vec![region(0, 0.9)]);
+        explained_naming_one.control_points = vec![0];
+        for (points, weight, mut v) in [
+            (300, 1.0, on_colours(0.9, failing.clone())),
+            (MANY_POINTS - 1, 0.0, on_colours(0.9, failing)),
+            (300, 0.0, on_colours(0.9, vec![region(0, 0.9)])),
+            (300, 0.0, explained_naming_one),
+        ] {
+            let before = (v.explained, v.reasons.clone());
+            v.suggest_smoothness(points, weight);
+            assert_eq!((v.explained, v.reasons), before);
+        }
     }
 
     #[test]
