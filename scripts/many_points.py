@@ -10,13 +10,14 @@ runs `tcf fit` (rotations only, the K nearest control points, no global start) a
 compared with the truth by the median vein-axis error. Usage:
 
     scripts/many_points.py [--points 1000] [--nearest 16] [--strokes 200] [--variants none,1]
-                           [--colour-budget N] [--work target/many]
+                           [--colour-budget N] [--work target/many] [--mesh OBJ]
 
 where each variant is a smoothness_weight ("none" for 0), --nearest a comma-separated
 list of K (0: every control point's weight, exactly), each fitted with every variant on
 the same dataset, --strokes the most strokes per photograph, and --colour-budget sets
 solver.max_colour_samples (0: every 4th pixel whatever the photographs' size; without it,
-tcf's default). Takes about 5 minutes per variant at 1000 points on two cores (the pixel
+tcf's default). With --mesh the sphere becomes that OBJ (a real scan, say), its points
+spread over its vertices, the rotations and cameras scaled to its bounding sphere. Takes about 5 minutes per variant at 1000 points on two cores (the pixel
 stage is most of it). Standard library only, besides the release build of tcf.
 """
 import argparse
@@ -41,6 +42,24 @@ def fibonacci(n):
         z = 1 - 2 * (i + 0.5) / n
         r = math.sqrt(1 - z * z)
         yield [r * math.cos(golden * i), r * math.sin(golden * i), z]
+
+
+def spread_vertices(path, n):
+    """`n` vertices of the OBJ at `path` spread over it (farthest-point sampling of every
+    vertex of a regular subsample of about 20 n), with the mesh's bounding centre and radius."""
+    vertices = [[float(v) for v in line.split()[1:4]] for line in open(path) if line.startswith("v ")]
+    lo = [min(v[k] for v in vertices) for k in range(3)]
+    hi = [max(v[k] for v in vertices) for k in range(3)]
+    centre = [(a + b) / 2 for a, b in zip(lo, hi)]
+    radius = math.dist(lo, hi) / 2
+    pool = vertices[::max(1, len(vertices) // (20 * n))]
+    chosen = [pool[0]]
+    nearest = [math.dist(v, pool[0]) for v in pool]
+    while len(chosen) < n:
+        i = max(range(len(pool)), key=nearest.__getitem__)
+        chosen.append(pool[i])
+        nearest = [min(d, math.dist(v, pool[i])) for d, v in zip(nearest, pool)]
+    return chosen, centre, radius
 
 
 def axis(rotation):
@@ -70,6 +89,10 @@ def main():
     parser.add_argument("--variants", default="none,1")
     parser.add_argument("--strokes", type=int, default=200, help="most strokes per photograph")
     parser.add_argument("--work", default=str(ROOT / "target" / "many"))
+    parser.add_argument("--mesh", default=None,
+                        help="an OBJ to use instead of the unit sphere (linked in, not copied): the "
+                             "points are spread over its vertices and the rotations, scale and "
+                             "cameras follow its bounding centre and radius")
     args = parser.parse_args()
     work = Path(args.work)
     if work.exists():
@@ -83,14 +106,23 @@ def main():
         a, b = 2 * math.pi * u, math.pi * (v - 0.5)
         return [math.cos(b) * math.cos(a), math.cos(b) * math.sin(a), math.sin(b)]
 
-    make_scenes.write_obj(str(scene), *make_scenes.grid(256, 128, sphere, closed_u=True))
-    views = [(f"view_{i:02}.png", [3.5 * c for c in d], (0, 0, 0), (0, 0, 1) if abs(d[2]) < 0.9 else (1, 0, 0))
+    if args.mesh is None:
+        make_scenes.write_obj(str(scene), *make_scenes.grid(256, 128, sphere, closed_u=True))
+        positions, centre, size = list(fibonacci(args.points)), [0.0, 0.0, 0.0], 1.0
+        spacing = math.sqrt(4 * math.pi / args.points)
+    else:
+        (scene / "mesh.obj").symlink_to(Path(args.mesh).resolve())
+        positions, centre, size = spread_vertices(args.mesh, args.points)
+        spacing = median([min(math.dist(p, q) for q in positions if q is not p) for p in positions])
+    views = [(f"view_{i:02}.png", [c + 3.5 * size * x for c, x in zip(centre, d)], centre,
+              (0, 0, 1) if abs(d[2]) < 0.9 else (1, 0, 0))
              for i, d in enumerate(fibonacci(12))]
     make_scenes.write_cameras(str(scene), views, width=1280, height=960, focal=1100.0)
-    spacing = math.sqrt(4 * math.pi / args.points)
-    points = [{"position": p, "texture": "sine", "rotation": [0, 30 * p[2], 60 * p[0] + 40 * p[1]],
-               "scale": [0.15, 0.15, 0.15], "colour1": "#f2efe9", "colour2": "#3d4a5c"}
-              for p in fibonacci(args.points)]
+    points = []
+    for p in positions:
+        u = [(a - c) / size for a, c in zip(p, centre)]
+        points.append({"position": p, "texture": "sine", "rotation": [0, 30 * u[2], 60 * u[0] + 40 * u[1]],
+                       "scale": [0.15 * size] * 3, "colour1": "#f2efe9", "colour2": "#3d4a5c"})
     (scene / "controls.json").write_text(json.dumps(
         {"version": 1, "order": 2, "radius": 0.5 * spacing, "control_points": points}, indent=1))
     (scene / "project.json").write_text(json.dumps({
