@@ -110,38 +110,58 @@ pub fn sphere_scene(dir: &std::path::Path, controls: &str, project: &str) {
 /// [`sphere_scene`] with `around` facets around the equator (and half as many from pole to
 /// pole).
 pub fn sphere_scene_with_facets(dir: &std::path::Path, controls: &str, project: &str, around: u32) {
+    let views = [
+        DVec3::new(0.0, -4.0, 0.8),
+        DVec3::new(3.5, 1.5, 1.0),
+        DVec3::new(-3.0, 2.0, -1.5),
+    ];
+    sphere_scene_seen_from(
+        dir,
+        controls,
+        project,
+        around,
+        "1 PINHOLE 320 240 300 300 160 120",
+        &views,
+    );
+}
+
+/// A sphere of radius 1 with `around` facets around the equator, seen through the one
+/// camera of `camera` (a `cameras.txt` line) from each of `views`, looking at its centre;
+/// `controls` and `project` as given.
+pub fn sphere_scene_seen_from(
+    dir: &std::path::Path,
+    controls: &str,
+    project: &str,
+    around: u32,
+    camera: &str,
+    views: &[DVec3],
+) {
     let obj = uv_sphere_obj(around, around / 2, 0.0);
     std::fs::write(dir.join("mesh.obj"), obj).unwrap();
-    std::fs::write(
-        dir.join("cameras.txt"),
-        "1 PINHOLE 320 240 300 300 160 120\n",
-    )
-    .unwrap();
-    let mut images = String::new();
-    for (i, centre) in [
-        glam::DVec3::new(0.0, -4.0, 0.8),
-        glam::DVec3::new(3.5, 1.5, 1.0),
-        glam::DVec3::new(-3.0, 2.0, -1.5),
-    ]
-    .iter()
-    .enumerate()
-    {
-        let (q, t) = look_at(*centre, glam::DVec3::ZERO);
-        images += &format!(
-            "{} {} {} {} {} {} {} {} 1 view{i}.png\n\n",
-            i + 1,
-            q.w,
-            q.x,
-            q.y,
-            q.z,
-            t.x,
-            t.y,
-            t.z
-        );
-    }
+    std::fs::write(dir.join("cameras.txt"), format!("{camera}\n")).unwrap();
+    let images: String = views
+        .iter()
+        .enumerate()
+        .map(|(i, centre)| {
+            image_line(
+                i + 1,
+                look_at(*centre, DVec3::ZERO),
+                &format!("view{i}.png"),
+            )
+        })
+        .collect();
     std::fs::write(dir.join("images.txt"), images).unwrap();
     std::fs::write(dir.join("controls.json"), controls).unwrap();
     std::fs::write(dir.join("project.json"), project).unwrap();
+}
+
+/// The two `images.txt` lines of image `id` at COLMAP pose `(q, t)`, camera 1, photograph
+/// `name`, with no 2D points.
+pub fn image_line(id: usize, (q, t): (glam::DQuat, DVec3), name: &str) -> String {
+    format!(
+        "{id} {} {} {} {} {} {} {} 1 {name}\n\n",
+        q.w, q.x, q.y, q.z, t.x, t.y, t.z
+    )
 }
 
 pub const SINE: &str = r#"{"order": 2, "control_points": [

@@ -1458,38 +1458,22 @@ fn many_turning_points(n: u32, off: f64, seed: u64) -> (String, String) {
 /// The unit sphere seen by twelve 640 × 480 cameras 3.5 away, spread over every side
 /// (Fibonacci directions); `controls` and `project` as given.
 fn sphere_seen_all_round(dir: &Path, controls: &str, project: &str) {
-    std::fs::write(
-        dir.join("mesh.obj"),
-        crate::common::uv_sphere_obj(96, 48, 0.0),
-    )
-    .unwrap();
-    std::fs::write(
-        dir.join("cameras.txt"),
-        "1 PINHOLE 640 480 550 550 320 240\n",
-    )
-    .unwrap();
-    let mut images = String::new();
-    for i in 0..12 {
-        let z = 1.0 - 2.0 * (f64::from(i) + 0.5) / 12.0;
-        let a = std::f64::consts::PI * (3.0 - 5f64.sqrt()) * f64::from(i);
-        let r = (1.0 - z * z).sqrt();
-        let centre = 3.5 * glam::DVec3::new(r * a.cos(), r * a.sin(), z);
-        let (q, t) = crate::common::look_at(centre, glam::DVec3::ZERO);
-        images += &format!(
-            "{} {} {} {} {} {} {} {} 1 view{i:02}.png\n\n",
-            i + 1,
-            q.w,
-            q.x,
-            q.y,
-            q.z,
-            t.x,
-            t.y,
-            t.z
-        );
-    }
-    std::fs::write(dir.join("images.txt"), images).unwrap();
-    std::fs::write(dir.join("controls.json"), controls).unwrap();
-    std::fs::write(dir.join("project.json"), project).unwrap();
+    let views: Vec<glam::DVec3> = (0..12)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (f64::from(i) + 0.5) / 12.0;
+            let a = std::f64::consts::PI * (3.0 - 5f64.sqrt()) * f64::from(i);
+            let r = (1.0 - z * z).sqrt();
+            3.5 * glam::DVec3::new(r * a.cos(), r * a.sin(), z)
+        })
+        .collect();
+    crate::common::sphere_scene_seen_from(
+        dir,
+        controls,
+        project,
+        96,
+        "1 PINHOLE 640 480 550 550 320 240",
+        &views,
+    );
 }
 
 #[test]

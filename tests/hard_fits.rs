@@ -31,18 +31,11 @@ fn fit(data: &Path, out: &Path) -> (ControlSet, serde_json::Value) {
 /// Adds camera `id` (photograph `view{id − 1}.png`) at `centre` looking at `target` to
 /// the scene in `dir`.
 fn add_camera_looking(dir: &Path, id: u32, centre: glam::DVec3, target: glam::DVec3) {
-    let (q, t) = look_at(centre, target);
     let mut images = std::fs::read_to_string(dir.join("images.txt")).unwrap();
-    images += &format!(
-        "{id} {} {} {} {} {} {} {} 1 view{}.png\n\n",
-        q.w,
-        q.x,
-        q.y,
-        q.z,
-        t.x,
-        t.y,
-        t.z,
-        id - 1
+    images += &crate::common::image_line(
+        id as usize,
+        look_at(centre, target),
+        &format!("view{}.png", id - 1),
     );
     std::fs::write(dir.join("images.txt"), images).unwrap();
 }

@@ -45,18 +45,8 @@ fn occluded_scene(dir: &Path, project: &str, image_extension: &str) {
     let images: String = poses
         .iter()
         .enumerate()
-        .map(|(i, (q, t))| {
-            format!(
-                "{} {} {} {} {} {} {} {} 1 view{i}.{image_extension}\n\n",
-                i + 1,
-                q.w,
-                q.x,
-                q.y,
-                q.z,
-                t.x,
-                t.y,
-                t.z
-            )
+        .map(|(i, pose)| {
+            crate::common::image_line(i + 1, *pose, &format!("view{i}.{image_extension}"))
         })
         .collect();
     std::fs::write(dir.join("images.txt"), images).unwrap();

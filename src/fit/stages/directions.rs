@@ -71,10 +71,10 @@ impl Stage for Directions {
             });
         }
         let mut kept = 0;
-        // The runs' summaries with their ends; a stiff run's own summary precedes its
-        // continuation's and is never kept.
+        // The runs' summaries with their ends; the stiff run's own summary, with the index
+        // of the run it precedes, is never kept.
         let mut runs: Vec<(StageSummary, ControlSet, bool)> = Vec::new();
-        let mut stiff_runs: Vec<(usize, StageSummary)> = Vec::new();
+        let mut stiff_run: Option<(usize, StageSummary)> = None;
         for (i, start) in starts.into_iter().enumerate() {
             if i > 0 && fit.control.interrupted() {
                 break;
@@ -93,7 +93,7 @@ impl Stage for Directions {
                 let (x, mut summary) = fit.solve(&label, &problem)?;
                 summary.name.push_str(NOT_KEPT);
                 start = problem.set_at(&x);
-                stiff_runs.push((runs.len(), summary));
+                stiff_run = Some((runs.len(), summary));
                 if fit.control.interrupted() {
                     break;
                 }
@@ -113,8 +113,8 @@ impl Stage for Directions {
         }
         state.direction_ends.clear();
         for (i, (mut summary, end, field_scales)) in runs.into_iter().enumerate() {
-            if let Some(at) = stiff_runs.iter().position(|(before, _)| *before == i) {
-                state.log.push(stiff_runs.swap_remove(at).1);
+            if let Some((_, summary)) = stiff_run.take_if(|(before, _)| *before == i) {
+                state.log.push(summary);
             }
             if i == kept {
                 state.set = end.clone();
@@ -130,7 +130,7 @@ impl Stage for Directions {
             state.log.push(summary);
         }
         // A stiff run whose continuation was interrupted.
-        for (_, summary) in stiff_runs {
+        if let Some((_, summary)) = stiff_run {
             state.log.push(summary);
         }
         state.free = fields;
