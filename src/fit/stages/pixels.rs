@@ -4,7 +4,9 @@
 //! palette fit's robust RMS, with the stage's loss; the palette is held at its closed-form
 //! solution for the geometry so far ([`crate::fit::colours::solve_colours`]) and solved
 //! again between rounds, until a round lowers the cost by less than
-//! [`PIXEL_ROUND_TOLERANCE`] or [`PIXEL_ROUNDS`] have run.
+//! [`PIXEL_ROUND_TOLERANCE`] or [`PIXEL_ROUNDS`] have run. A round ends when an iteration
+//! lowers its cost by less than [`PIXEL_COST_TOLERANCE`] ([`TURBULENT_PIXEL_COST_TOLERANCE`]
+//! where the set is turbulent; the solver's `tolerance` where that is larger).
 //!
 //! It comes after the crests, which put the geometry within the pixels' basin (a sine's
 //! pixels have minima at every whole period, and no coarse image level widens them), and
@@ -36,6 +38,15 @@ const TURBULENT_PIXEL_ROUNDS: usize = 1;
 /// hard round trips the iterations past it (up to 20 on a drum) moved the axes by 0.01°
 /// at most but on one seed of fifteen (0.55° to 0.79°, within its goal).
 const TURBULENT_PIXEL_COST_TOLERANCE: f64 = 1e-3;
+
+/// Where the set is plain, each round ends when an iteration lowers its cost by less
+/// than this share: the next round's palette and scale move the geometry further than the
+/// iterations past it. On the 1 000-point round trip of `scripts/fit_scaling.py` the first
+/// round's last 50 of 100 iterations lowered its cost by 0.15 %, and the second's last 71
+/// of 87 by 3.5 %, most of it in one step where a few points changed minimum; ending the
+/// rounds here took the pixel stage from 70 s to 28 s, the median axis error from 0.358°
+/// to 0.371° and the points more than 20° off from 40 to 42.
+const PIXEL_COST_TOLERANCE: f64 = 1e-4;
 
 /// The pixel stage ends when a round lowers its cost by less than this share.
 const PIXEL_ROUND_TOLERANCE: f64 = 1e-3;
@@ -153,7 +164,7 @@ impl Stage for PixelRounds {
         let (rounds, cost_tolerance) = if fit.turbulence_on {
             (TURBULENT_PIXEL_ROUNDS, TURBULENT_PIXEL_COST_TOLERANCE)
         } else {
-            (PIXEL_ROUNDS, 0.0)
+            (PIXEL_ROUNDS, PIXEL_COST_TOLERANCE)
         };
         for round in 1..=rounds {
             if data.samples.is_empty() || fit.control.interrupted() {
