@@ -1268,7 +1268,15 @@ fn fit_writes_its_result_even_when_stopped_by_the_iteration_cap() {
     )
     .unwrap();
     assert_eq!(summary["converged"], false);
-    assert_eq!(summary["termination"], "iteration_cap");
+    // The summary's termination is the last stage's, which may end on its tolerance in
+    // its one iteration; the stages before it stopped at the cap.
+    let capped = summary["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["termination"] == "iteration_cap")
+        .count();
+    assert!(capped > 0, "{:#}", summary["stages"]);
     let controls = tcf::tcf::ControlSet::read(&dir.path().join("capped/controls.json")).unwrap();
     assert_eq!(controls.fit.as_ref().unwrap()["converged"], false);
     // --strict: the same files, and exit status 1.
