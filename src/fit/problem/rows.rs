@@ -667,7 +667,9 @@ impl GeometricProblem<'_> {
             } else {
                 vec![1.0, 0.0, 0.0]
             };
-            rows.jacobian = columns.iter().map(|d| norm * d).collect();
+            let mut g = columns;
+            g.iter_mut().for_each(|d| *d *= norm);
+            rows.jacobian = g;
             return rows;
         }
         let width = columns.len();
