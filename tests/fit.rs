@@ -1536,3 +1536,84 @@ fn a_noisy_start_of_many_points_is_run_stiff_first_and_ends_in_a_lower_minimum()
         assert!(after < 0.5 * before, "seed {seed}: {before}° → {after}°");
     }
 }
+
+/// The last accepted step's gain, a share of the cost before it, and the iterations of
+/// stage `name` in a summary.
+fn last_gain(summary: &serde_json::Value, name: &str) -> (f64, u64) {
+    let stage = summary["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("no stage {name}: {:#}", summary["stages"]));
+    let history: Vec<f64> = stage["cost_history"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_f64().unwrap())
+        .collect();
+    let [.., before, after] = history[..] else {
+        panic!("{name} took no step: {history:?}");
+    };
+    (
+        (before - after) / before,
+        stage["iterations"].as_u64().unwrap(),
+    )
+}
+
+#[test]
+fn crests_and_plain_pixel_rounds_end_on_their_own_tolerances_where_the_pixels_refine() {
+    // With the solver's tolerance at 1e-12, the crests followed by the pixel stage end
+    // when a step gains less than 1e-5 of their cost, and a plain set's pixel rounds when
+    // one gains less than 1e-4; without a pixel stage the crests run on to the solver's.
+    // From the given start (no global start), so that the crests stage solves its own
+    // crests rather than taking the ones the periods stage priced.
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        TURNED,
+        r#"{"fit": ["rotation", "scale"], "solver": {"tolerance": 1e-12, "global_start": false}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let fit = |out: &str| -> serde_json::Value {
+        let o = Command::new(TCF)
+            .arg("fit")
+            .arg(&data)
+            .arg("-o")
+            .arg(dir.path().join(out))
+            .arg("--quiet")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = std::fs::read_to_string(dir.path().join(out).join("summary.json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let refined = fit("refined");
+    let (crest_gain, crest_iterations) = last_gain(&refined, "crests");
+    assert!(
+        (1e-12..1e-5).contains(&crest_gain),
+        "the crests' last gain {crest_gain:e}"
+    );
+    let (pixel_gain, _) = last_gain(&refined, "pixels 1");
+    assert!(
+        (1e-12..1e-4).contains(&pixel_gain),
+        "the first pixel round's last gain {pixel_gain:e}"
+    );
+    let path = data.join("project.json");
+    let mut project: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    project["solver"]["photometric_weight"] = 0.0.into();
+    std::fs::write(&path, project.to_string()).unwrap();
+    let alone = fit("alone");
+    let (alone_gain, alone_iterations) = last_gain(&alone, "crests");
+    assert!(
+        alone_gain < 1e-5,
+        "the crests alone gained {alone_gain:e} last"
+    );
+    assert!(
+        alone_iterations > crest_iterations,
+        "the crests alone ran {alone_iterations} iterations, before the pixels \
+         {crest_iterations}"
+    );
+}

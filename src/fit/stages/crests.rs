@@ -8,7 +8,9 @@
 //! in the scale, so it needs the directions and the periods before it to start within a
 //! fraction of a period of the truth. Where the photographs' pixels refine the geometry
 //! after it (`solver.photometric_weight` above 0, and pixels on the object), it ends when
-//! an iteration lowers its cost by less than [`REFINED_COST_TOLERANCE`].
+//! an iteration lowers its cost by less than [`REFINED_COST_TOLERANCE`]. The crests the
+//! periods stage prices, and hands on to this stage, run to the solver's `tolerance`:
+//! they compare ends.
 
 use crate::error::Result;
 use crate::project::Levels;
