@@ -1576,20 +1576,7 @@ fn crests_and_plain_pixel_rounds_end_on_their_own_tolerances_where_the_pixels_re
     );
     let data = dir.path().join("data");
     simulate(dir.path(), &data);
-    let fit = |out: &str| -> serde_json::Value {
-        let o = Command::new(TCF)
-            .arg("fit")
-            .arg(&data)
-            .arg("-o")
-            .arg(dir.path().join(out))
-            .arg("--quiet")
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let text = std::fs::read_to_string(dir.path().join(out).join("summary.json")).unwrap();
-        serde_json::from_str(&text).unwrap()
-    };
-    let refined = fit("refined");
+    let refined = fit_quietly(&data, &dir.path().join("refined"));
     let (crest_gain, crest_iterations) = last_gain(&refined, "crests");
     assert!(
         (1e-12..1e-5).contains(&crest_gain),
@@ -1605,7 +1592,7 @@ fn crests_and_plain_pixel_rounds_end_on_their_own_tolerances_where_the_pixels_re
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     project["solver"]["photometric_weight"] = 0.0.into();
     std::fs::write(&path, project.to_string()).unwrap();
-    let alone = fit("alone");
+    let alone = fit_quietly(&data, &dir.path().join("alone"));
     let (alone_gain, alone_iterations) = last_gain(&alone, "crests");
     assert!(
         alone_gain < 1e-5,
