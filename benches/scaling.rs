@@ -146,6 +146,7 @@ fn linearisation(c: &mut Criterion) {
             ties: Vec::new(),
             far_field: None,
             normal_plan: Default::default(),
+            block_pool: Default::default(),
         };
         let x: DVector<f64> = start;
         group.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {

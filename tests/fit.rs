@@ -67,6 +67,7 @@ fn sine_problem<'a>(
         ties: Vec::new(),
         far_field: None,
         normal_plan: Default::default(),
+        block_pool: Default::default(),
     }
 }
 

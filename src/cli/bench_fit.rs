@@ -82,6 +82,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
         ties: Vec::new(),
         far_field: None,
         normal_plan: Default::default(),
+        block_pool: Default::default(),
     };
     let start_cost = crate::fit::lm::NormalEquations::cost(&problem, &x0)
         .map_err(|e| Error::Failed(e.to_string()))?;

@@ -327,6 +327,7 @@ impl<'d> FitContext<'d> {
             ties: self.ties.clone(),
             far_field: None,
             normal_plan: Default::default(),
+            block_pool: Default::default(),
         }
     }
 

@@ -115,6 +115,7 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         ties: Vec::new(),
         far_field: None,
         normal_plan: Default::default(),
+        block_pool: Default::default(),
     }
     .with_far_field();
     let x = problem.start.clone();

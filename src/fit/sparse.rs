@@ -13,7 +13,7 @@
 //! the columns stay.
 
 use std::collections::HashSet;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -84,6 +84,38 @@ fn whole_points(columns: &[usize], size: usize) -> Option<Vec<u32>> {
     whole.then_some(points)
 }
 
+/// The pairs `(a, b)`, `a ≤ b`, of a run's `g` points, row by row: the order of a plan's
+/// block slots for the run.
+fn point_pairs(g: usize) -> impl Iterator<Item = (usize, usize)> {
+    (0..g).flat_map(move |a| (a..g).map(move |b| (a, b)))
+}
+
+/// Adds `value(ka, kb)`, entry (ka, kb) of a pair of points' share of a run's `JᵀJ`, into
+/// the pair's `size × size` block: transposed where the run holds the higher point first
+/// (`flipped`).
+fn add_to_block(
+    block: &mut [f64],
+    size: usize,
+    flipped: bool,
+    value: impl Fn(usize, usize) -> f64,
+) {
+    for ka in 0..size {
+        for kb in 0..size {
+            let place = if flipped {
+                kb * size + ka
+            } else {
+                ka * size + kb
+            };
+            block[place] += value(ka, kb);
+        }
+    }
+}
+
+/// Runs of at most this many rows are summed pair of points by pair
+/// ([`BlockSparse::add_pairs`]): each pair's sums stay in registers, where a local `JᵀJ`
+/// would be written once per row and scattered.
+const PAIRWISE_ROWS: usize = 16;
+
 /// Working space of [`BlockSparse::add_run`], kept from run to run.
 #[derive(Default)]
 struct RunScratch {
@@ -125,9 +157,10 @@ impl PartialEq for BlockSparse {
 /// How the row groups' `JᵀJ` is summed into blocks, which depends on their columns alone:
 /// the groups sorted by their columns (stably, so the order depends on the groups alone),
 /// the runs of one set of columns (neighbouring samples see the same points; each run is
-/// summed into one local matrix and scattered once) and the blocks they see. A problem
-/// whose groups keep their columns from one linearisation to the next plans once.
-#[derive(Debug, Clone)]
+/// summed on its own and added into the blocks once, [`BlockSparse::add_run`]) and the
+/// blocks they see. A problem whose groups keep their columns from one linearisation to
+/// the next plans once.
+#[derive(Debug)]
 pub struct NormalPlan {
     /// The groups with columns, in order of their columns.
     order: Vec<usize>,
@@ -140,10 +173,13 @@ pub struct NormalPlan {
     block_slots: Vec<u32>,
     /// Where each run's share of `block_slots` starts.
     block_starts: Vec<usize>,
-    /// The blocks, all zero.
+    /// The blocks, their values left empty.
     pattern: BlockSparse,
     /// What the plan was made for: the groups, their columns in all, and a hash of them.
     signature: (usize, usize, u64),
+    /// The sums of the parts but the first, kept from one matrix to the next: fresh pages
+    /// cost a fault and a clearing each, 7.4 MB a part at a thousand points.
+    parts: Mutex<Vec<Vec<f64>>>,
 }
 
 /// The groups' count, their columns in all, and a hash of every group's columns: FNV-1a
@@ -202,12 +238,11 @@ impl NormalPlan {
                     return Vec::new();
                 };
                 let mut slots = Vec::with_capacity(points.len() * (points.len() + 1) / 2);
-                for (a, &pa) in points.iter().enumerate() {
-                    for &pb in &points[a..] {
-                        let slot = pattern.slot(pa.min(pb), pa.max(pb));
-                        let slot = slot.expect("the pattern holds every pair of a group");
-                        slots.push(u32::try_from(slot).expect("fewer than 2³² blocks"));
-                    }
+                for (a, b) in point_pairs(points.len()) {
+                    let (pa, pb) = (points[a], points[b]);
+                    let slot = pattern.slot(pa.min(pb), pa.max(pb));
+                    let slot = slot.expect("the pattern holds every pair of a group");
+                    slots.push(u32::try_from(slot).expect("fewer than 2³² blocks"));
                 }
                 slots
             })
@@ -224,6 +259,7 @@ impl NormalPlan {
             block_starts,
             pattern,
             signature: signature(groups),
+            parts: Mutex::default(),
         }
     }
 
@@ -235,30 +271,35 @@ impl NormalPlan {
 
     /// `JᵀJ` of `groups`, which the plan must serve ([`Self::serves`]).
     pub fn normal_matrix(&self, groups: &[RowGroup]) -> BlockSparse {
-        let mut matrix = self.pattern.clone();
+        let pattern = &self.pattern;
+        let len = pattern.stored_blocks() * pattern.size * pattern.size;
         let per_part = self.runs.len().div_ceil(SUM_PARTS).max(1);
         let runs: Vec<(usize, &std::ops::Range<usize>)> = self.runs.iter().enumerate().collect();
-        let parts: Vec<Vec<f64>> = runs
-            .par_chunks(per_part)
-            .map(|chunk| {
-                let mut sum = vec![0.0; matrix.values.len()];
-                let mut scratch = RunScratch::default();
-                for &(r, run) in chunk {
-                    let columns = groups[self.order[run.start]].0;
-                    let jacobians = self.order[run.clone()].iter().map(|&i| groups[i].1);
-                    let slots = &self.block_slots[self.block_starts[r]..self.block_starts[r + 1]];
-                    matrix.add_run(&mut sum, &mut scratch, columns, jacobians, slots);
-                }
-                sum
-            })
-            .collect();
-        for part in parts {
-            matrix
-                .values
-                .iter_mut()
-                .zip(part)
-                .for_each(|(t, v)| *t += v);
+        let chunks: Vec<_> = runs.chunks(per_part).collect();
+        let mut parts = std::mem::take(&mut *self.parts.lock().unwrap_or_else(|e| e.into_inner()));
+        parts.resize_with(chunks.len(), Vec::new);
+        parts.par_iter_mut().zip(chunks).for_each(|(sum, chunk)| {
+            sum.clear();
+            sum.resize(len, 0.0);
+            let mut scratch = RunScratch::default();
+            for &(r, run) in chunk {
+                let columns = groups[self.order[run.start]].0;
+                let jacobians = self.order[run.clone()].iter().map(|&i| groups[i].1);
+                let slots = &self.block_slots[self.block_starts[r]..self.block_starts[r + 1]];
+                self.pattern
+                    .add_run(sum, &mut scratch, columns, jacobians, slots);
+            }
+        });
+        // The parts added in order. The first is the matrix's own: no sum is −0 (each
+        // starts at +0), so 0 + it is it, bit for bit.
+        let mut rest = parts.into_iter();
+        let mut values = rest.next().unwrap_or_else(|| vec![0.0; len]);
+        let rest: Vec<Vec<f64>> = rest.collect();
+        for part in &rest {
+            values.iter_mut().zip(part).for_each(|(t, v)| *t += v);
         }
+        *self.parts.lock().unwrap_or_else(|e| e.into_inner()) = rest;
+        let mut matrix = self.pattern.with_values(values);
         matrix.mirror_lower_blocks();
         matrix
     }
@@ -273,7 +314,7 @@ impl BlockSparse {
         NormalPlan::new(groups, points, size).normal_matrix(groups)
     }
 
-    /// The blocks the groups of columns `sets` see, all zero.
+    /// The blocks the groups of columns `sets` see, their values left empty.
     fn pattern<'c>(sets: impl Iterator<Item = &'c [usize]>, points: usize, size: usize) -> Self {
         assert!(size > 0, "blocks of no parameters");
         let sets: HashSet<Vec<u32>> = sets
@@ -299,13 +340,24 @@ impl BlockSparse {
             starts.push(starts.last().unwrap() + row.len());
         }
         let neighbours: Vec<u32> = rows.concat();
-        let values = vec![0.0; neighbours.len() * size * size];
         Self {
             size,
             starts,
             neighbours,
-            values,
+            values: Vec::new(),
             factorisation: Arc::default(),
+        }
+    }
+
+    /// This matrix's pattern (and its factorisation's, shared) with the blocks `values`.
+    fn with_values(&self, values: Vec<f64>) -> Self {
+        assert_eq!(values.len(), self.stored_blocks() * self.size * self.size);
+        Self {
+            size: self.size,
+            starts: self.starts.clone(),
+            neighbours: self.neighbours.clone(),
+            values,
+            factorisation: Arc::clone(&self.factorisation),
         }
     }
 
@@ -322,17 +374,34 @@ impl BlockSparse {
     /// into the blocks on and above the diagonal of `values` (laid out as `self.values`);
     /// `block_slots` are the plan's for the run (empty where its columns are not whole
     /// points), `scratch` is working space.
+    ///
+    /// A run of few rows over whole points of a few parameters each is summed pair of
+    /// points by pair straight into its blocks; any other into a local `JᵀJ` first, its
+    /// upper triangle in contiguous rows (vectorised), then added into the blocks once,
+    /// however many rows it has. Either way every entry is the same sum of the same
+    /// products in the same order, then added into its block.
     fn add_run<'g>(
         &self,
         values: &mut [f64],
         scratch: &mut RunScratch,
         columns: &[usize],
-        jacobians: impl Iterator<Item = &'g [f64]>,
+        jacobians: impl Iterator<Item = &'g [f64]> + Clone,
         block_slots: &[u32],
     ) {
         let width = columns.len();
-        // The run's own Σ J_Gᵀ J_G first, its upper triangle in contiguous rows
-        // (vectorised), then added into the blocks once, however many rows it has.
+        let entries: usize = jacobians.clone().map(|j| j.len()).sum();
+        if !block_slots.is_empty() && entries <= PAIRWISE_ROWS * width {
+            let (v, c, b) = (&mut *values, columns, block_slots);
+            match self.size {
+                1 => return self.add_pairs::<1>(v, jacobians, c, b),
+                2 => return self.add_pairs::<2>(v, jacobians, c, b),
+                3 => return self.add_pairs::<3>(v, jacobians, c, b),
+                4 => return self.add_pairs::<4>(v, jacobians, c, b),
+                5 => return self.add_pairs::<5>(v, jacobians, c, b),
+                6 => return self.add_pairs::<6>(v, jacobians, c, b),
+                _ => {}
+            }
+        }
         let local_h = &mut scratch.local_h;
         local_h.clear();
         local_h.resize(width * width, 0.0);
@@ -343,6 +412,49 @@ impl BlockSparse {
             self.scatter(values, scratch, columns);
         } else {
             self.scatter_blocks(values, &scratch.local_h, columns, block_slots);
+        }
+    }
+
+    /// Adds `Σ rowᵀ row` over the rows of the run's Jacobians `jacobians` (row-major over
+    /// `columns`, whole points of `S` parameters each, [`whole_points`]) into the blocks
+    /// `block_slots` of each pair of its points: per pair, its `S × S` sums of products
+    /// over the rows, then into the block. As in
+    /// [`crate::tcf::simd::add_upper_outer_product`], the products of an entry that is zero
+    /// with the entries after it are skipped.
+    fn add_pairs<'g, const S: usize>(
+        &self,
+        values: &mut [f64],
+        jacobians: impl Iterator<Item = &'g [f64]> + Clone,
+        columns: &[usize],
+        block_slots: &[u32],
+    ) {
+        let width = columns.len();
+        let point = |e: usize| columns[e * S] / S;
+        for ((pa, pb), &slot) in point_pairs(width / S).zip(block_slots) {
+            // Entry (ka, kb) sums row[a] row[b] for the lower local index a; on the
+            // diagonal block that is (min, max).
+            let mut sums = [[0.0; S]; S];
+            for row in jacobians.clone().flat_map(|j| j.chunks_exact(width)) {
+                let a = &row[pa * S..(pa + 1) * S];
+                let b = &row[pb * S..(pb + 1) * S];
+                for (sum, &x) in sums.iter_mut().zip(a) {
+                    if x == 0.0 {
+                        continue;
+                    }
+                    for (s, &y) in sum.iter_mut().zip(b) {
+                        *s += x * y;
+                    }
+                }
+            }
+            let slot = slot as usize;
+            let block = &mut values[slot * S * S..(slot + 1) * S * S];
+            add_to_block(block, S, point(pa) > point(pb), |ka, kb| {
+                if pa == pb {
+                    sums[ka.min(kb)][ka.max(kb)]
+                } else {
+                    sums[ka][kb]
+                }
+            });
         }
     }
 
@@ -358,29 +470,13 @@ impl BlockSparse {
     ) {
         let (size, s2, width) = (self.size, self.size * self.size, columns.len());
         let point = |e: usize| columns[e * size] / size;
-        let g = width / size;
-        let mut slots = block_slots.iter();
-        for pa in 0..g {
-            for pb in pa..g {
-                let slot = *slots.next().expect("a slot per pair") as usize;
-                let block = &mut values[slot * s2..(slot + 1) * s2];
-                // Entry (a, b) of the local matrix is the block's (ka, kb), or (kb, ka)
-                // where the run holds the higher point first.
-                let flipped = point(pa) > point(pb);
-                for ka in 0..size {
-                    let a = pa * size + ka;
-                    for kb in 0..size {
-                        let b = pb * size + kb;
-                        let value = local_h[a.min(b) * width + a.max(b)];
-                        let place = if flipped {
-                            kb * size + ka
-                        } else {
-                            ka * size + kb
-                        };
-                        block[place] += value;
-                    }
-                }
-            }
+        for ((pa, pb), &slot) in point_pairs(width / size).zip(block_slots) {
+            let slot = slot as usize;
+            let block = &mut values[slot * s2..(slot + 1) * s2];
+            add_to_block(block, size, point(pa) > point(pb), |ka, kb| {
+                let (a, b) = (pa * size + ka, pb * size + kb);
+                local_h[a.min(b) * width + a.max(b)]
+            });
         }
     }
 
@@ -467,7 +563,6 @@ impl BlockSparse {
     }
 
     /// Blocks stored (of points² possible).
-    #[cfg(test)]
     fn stored_blocks(&self) -> usize {
         self.neighbours.len()
     }
@@ -754,6 +849,62 @@ mod tests {
         let mut other = views.clone();
         other.swap(0, 1);
         assert!(!plan.serves(fewer) && !plan.serves(&other));
+    }
+
+    #[test]
+    fn short_and_long_runs_sum_the_same_products_in_the_same_order() {
+        // One run over points 4, 1 and 3 (the higher first, so blocks are flipped), of
+        // rows few enough to be summed pair by pair and too many, for sizes the pairs
+        // are specialised for and one they are not: every entry must be, bit for bit,
+        // the sum over the rows in order of row[a] row[b] (a the lower local index, its
+        // zero rows skipped).
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for size in [1, 3, 6, 7] {
+            for rows in [2, PAIRWISE_ROWS, PAIRWISE_ROWS + 1, 40] {
+                let points = [4usize, 1, 3];
+                let columns: Vec<usize> = points
+                    .iter()
+                    .flat_map(|&p| (0..size).map(move |k| p * size + k))
+                    .collect();
+                let width = columns.len();
+                let jacobian: Vec<f64> = (0..rows * width)
+                    .map(|i| if i % 7 == 3 { 0.0 } else { next() })
+                    .collect();
+                let n = 5 * size;
+                let mut expected = vec![0.0; n * n];
+                for a in 0..width {
+                    for b in a..width {
+                        let mut sum = 0.0;
+                        for row in jacobian.chunks_exact(width) {
+                            if row[a] != 0.0 {
+                                sum += row[a] * row[b];
+                            }
+                        }
+                        expected[columns[a] * n + columns[b]] = sum;
+                        expected[columns[b] * n + columns[a]] = sum;
+                    }
+                }
+                let matrix =
+                    BlockSparse::normal_matrix(&[(columns.as_slice(), &jacobian)], 5, size);
+                for c in 0..n {
+                    let mut e = vec![0.0; n];
+                    e[c] = 1.0;
+                    for (r, value) in matrix.apply(&e).iter().enumerate() {
+                        assert_eq!(
+                            value.to_bits(),
+                            expected[r * n + c].to_bits(),
+                            "size {size}, {rows} rows, entry ({r}, {c})"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

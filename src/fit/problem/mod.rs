@@ -48,7 +48,8 @@ use super::weights::WeightTable;
 pub use far_field::FarField;
 use layout::point_attributes;
 pub use layout::{Layout, Textures, field_and_component};
-use rows::Rows;
+pub use rows::BlockPool;
+use rows::{Block, BlockList};
 
 /// Where the model has no vein direction or no phase gradient, the residual is this many
 /// scales: as wrong as a stroke can be, so a degenerate set (veins lying in the surface)
@@ -168,6 +169,9 @@ pub struct GeometricProblem<'a> {
     /// while the residuals see the same parameters (empty to start with:
     /// `Default::default()`).
     pub normal_plan: std::sync::OnceLock<NormalPlan>,
+    /// The vectors of the last residual blocks, kept for the next evaluation (empty to
+    /// start with: `Default::default()`).
+    pub block_pool: BlockPool,
 }
 
 /// Weight of the ties between coincident control points, per squared radian, squared
@@ -203,6 +207,7 @@ impl GeometricProblem<'_> {
             ties: of_j(&self.ties),
             far_field: None,
             normal_plan: Default::default(),
+            block_pool: Default::default(),
         }
     }
 
@@ -216,12 +221,12 @@ impl GeometricProblem<'_> {
     /// The weighted residuals and the dense Jacobian at `x` (for tests and small problems).
     pub fn jacobian(&self, x: &DVector<f64>) -> (DVector<f64>, DMatrix<f64>) {
         let blocks = self.rows(x, true);
-        let m: usize = blocks.iter().map(|b| b.residuals.len()).sum();
+        let m = blocks.residual_count();
         let mut r = DVector::zeros(m);
         let mut j = DMatrix::zeros(m, self.layout.len());
         let mut row = 0;
         let mut values = Vec::new();
-        for b in &blocks {
+        for b in blocks.iter() {
             for (k, value) in b.residuals.iter().enumerate() {
                 r[row] = *value;
                 b.jacobian_row(k, &mut values);
@@ -331,15 +336,13 @@ impl GeometricProblem<'_> {
 
     /// Residual count at `x`.
     pub fn residual_count(&self, x: &DVector<f64>) -> usize {
-        self.rows(x, false).iter().map(|b| b.residuals.len()).sum()
+        self.rows(x, false).residual_count()
     }
 }
 
 impl NormalEquations for GeometricProblem<'_> {
     fn cost(&self, x: &DVector<f64>) -> Result<f64, argmin::core::Error> {
-        let blocks = self.rows(x, false);
-        let cost: f64 = blocks.iter().map(|b| b.cost).sum();
-        drop_in_parallel(blocks);
+        let cost = self.rows(x, false).cost();
         Ok(if cost.is_finite() {
             cost
         } else {
@@ -352,15 +355,15 @@ impl NormalEquations for GeometricProblem<'_> {
         let blocks = self.rows(x, true);
         let evaluation_seconds = Some(clock.elapsed().as_secs_f64());
         let p = self.layout.len();
-        let cost: f64 = blocks.iter().map(|b| b.cost).sum();
-        let residuals = blocks.iter().map(|b| b.residuals.len()).sum();
+        let cost = blocks.cost();
+        let residuals = blocks.residual_count();
         let gradient = ordered_sum(&blocks, p, |g, b| b.add_gradient(g));
         if p > DENSE_PARAMETERS {
             // JᵀJ block-sparse (a block per pair of control points some residual sees
             // together), for sparse Cholesky steps.
             let groups: Vec<RowGroup> = blocks
                 .iter()
-                .map(|b| (b.columns.as_slice(), b.normal_rows()))
+                .map(|b| (b.columns, b.normal_rows()))
                 .collect();
             let size = self.layout.per_point();
             let plan = self
@@ -371,8 +374,6 @@ impl NormalEquations for GeometricProblem<'_> {
             } else {
                 BlockSparse::normal_matrix(&groups, p / size, size)
             };
-            drop(groups);
-            drop_in_parallel(blocks);
             return Ok(Linearisation {
                 cost,
                 residuals,
@@ -408,12 +409,6 @@ impl NormalEquations for GeometricProblem<'_> {
     }
 }
 
-/// Frees the residual blocks on every thread: hundreds of thousands of them, each with its
-/// own vectors, are otherwise freed one by one on the caller's.
-fn drop_in_parallel(blocks: Vec<Rows>) {
-    blocks.into_par_iter().for_each(drop);
-}
-
 /// Parts the residual blocks are split into for a sum: a fixed number, not one per
 /// thread, so that every sum adds the same numbers in the same order whatever the
 /// number of threads, and a fit gives the same bits on one core or many.
@@ -422,16 +417,18 @@ const SUM_PARTS: usize = 4;
 /// `Σ_b add_block(·, b)` over `blocks` into a vector of `len`: each of [`SUM_PARTS`]
 /// runs of blocks summed on its own (in parallel), then the runs added in order.
 fn ordered_sum(
-    blocks: &[Rows],
+    blocks: &BlockList,
     len: usize,
-    add_block: impl Fn(&mut [f64], &Rows) + Sync,
+    add_block: impl Fn(&mut [f64], Block) + Sync,
 ) -> Vec<f64> {
-    let run = blocks.len().div_ceil(SUM_PARTS).max(1);
-    let parts: Vec<Vec<f64>> = blocks
-        .par_chunks(run)
-        .map(|chunk| {
+    let n = blocks.len();
+    let run = n.div_ceil(SUM_PARTS).max(1);
+    let parts: Vec<Vec<f64>> = (0..n.div_ceil(run))
+        .into_par_iter()
+        .map(|k| {
             let mut sum = vec![0.0; len];
-            chunk.iter().for_each(|b| add_block(&mut sum, b));
+            let part = k * run..((k + 1) * run).min(n);
+            blocks.range(part).for_each(|b| add_block(&mut sum, b));
             sum
         })
         .collect();

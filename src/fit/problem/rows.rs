@@ -4,6 +4,7 @@
 //! weights to every parameter of the control points the sample's weight row holds.
 
 use std::borrow::Cow;
+use std::sync::Mutex;
 
 use glam::{DMat3, DVec2, DVec3};
 use nalgebra::DVector;
@@ -17,27 +18,129 @@ use super::layout::point_attributes;
 use super::{GeometricProblem, POSITION, Photometric, TIE_WEIGHT, UNDEFINED_RESIDUAL_SCALES};
 use crate::fit::colours::ColourSample;
 use crate::fit::local::{LOCAL, LocalDerivatives, local_derivatives, local_value};
+use crate::fit::observations::{Sample, StrokeSamples};
 use crate::fit::weights::{LogRow, Row, WeightTable, Weighting};
-/// Residual blocks of one sample or stroke: residuals, the parameter columns their
-/// Jacobian touches, its rows over those columns (row-major) and the block's robust cost.
+
+/// Samples whose residual blocks one task of the thread pool makes into one [`Blocks`]:
+/// large enough that a piece's vectors grow a few times, small enough to spread over the
+/// threads.
+const PIECE: usize = 512;
+
+/// Strokes whose residual blocks one task makes into one [`Blocks`]: a stroke is tens of
+/// level samples, so as many samples as a [`PIECE`] in all.
+const STROKE_PIECE: usize = 32;
+
+/// Residual blocks, one after another in shared vectors: every sample, stroke and tie
+/// gives one block (empty where it says nothing), and a block is the ranges of these
+/// vectors between its ends and the ones before. Hundreds of thousands of pixels are
+/// then a few vectors, not four of their own each.
 #[derive(Default)]
-pub(super) struct Rows {
-    pub(super) residuals: Vec<f64>,
-    pub(super) columns: Vec<usize>,
-    /// One row per residual; or, where the block's Jacobian is rank one
-    /// (`shares` not empty), its one row `g`.
-    pub(super) jacobian: Vec<f64>,
+pub(super) struct Blocks {
+    residuals: Vec<f64>,
+    /// The parameters each block's Jacobian touches.
+    columns: Vec<usize>,
+    /// Each block's Jacobian over its columns, row-major, one row per residual; or, where
+    /// the block's Jacobian is rank one (it has shares), its one row `g`.
+    jacobian: Vec<f64>,
     /// Of a rank-one Jacobian `J = u gᵀ`, the unit vector u, one share per residual: then
     /// `JᵀJ = g gᵀ` and `Jᵀr = (u · r) g`, a third of the work for a pixel's three
     /// colours.
-    pub(super) shares: Vec<f64>,
-    pub(super) cost: f64,
+    shares: Vec<f64>,
+    /// Per block, where its residuals, columns, Jacobian and shares end.
+    ends: Vec<[usize; 4]>,
+    /// Per block, its robust cost.
+    costs: Vec<f64>,
 }
 
-impl Rows {
+impl Blocks {
+    /// Room for `blocks` more blocks of `residuals`, `columns`, `jacobian` and `shares`
+    /// more entries in all.
+    fn reserve(&mut self, blocks: usize, [residuals, columns, jacobian, shares]: [usize; 4]) {
+        self.ends.reserve(blocks);
+        self.costs.reserve(blocks);
+        self.residuals.reserve(residuals);
+        self.columns.reserve(columns);
+        self.jacobian.reserve(jacobian);
+        self.shares.reserve(shares);
+    }
+
+    /// No blocks, the vectors' room kept.
+    fn clear(&mut self) {
+        self.residuals.clear();
+        self.columns.clear();
+        self.jacobian.clear();
+        self.shares.clear();
+        self.ends.clear();
+        self.costs.clear();
+    }
+
+    /// Ends the block whose entries were pushed since the last one ended, with its robust
+    /// cost.
+    fn finish(&mut self, cost: f64) {
+        let ends = [
+            self.residuals.len(),
+            self.columns.len(),
+            self.jacobian.len(),
+            self.shares.len(),
+        ];
+        self.ends.push(ends);
+        self.costs.push(cost);
+    }
+
+    /// Blocks in all.
+    fn len(&self) -> usize {
+        self.costs.len()
+    }
+
+    /// Block `b`.
+    fn block(&self, b: usize) -> Block<'_> {
+        let start = if b == 0 { [0; 4] } else { self.ends[b - 1] };
+        let end = self.ends[b];
+        Block {
+            residuals: &self.residuals[start[0]..end[0]],
+            columns: &self.columns[start[1]..end[1]],
+            jacobian: &self.jacobian[start[2]..end[2]],
+            shares: &self.shares[start[3]..end[3]],
+        }
+    }
+}
+
+/// The vectors of a problem's last residual blocks, kept for its next evaluation: at a
+/// thousand points the blocks' columns alone are 42 MB a linearisation, and fresh pages
+/// cost a fault and a clearing each (empty to start with: `Default::default()`).
+#[derive(Default)]
+pub struct BlockPool(Mutex<Vec<Blocks>>);
+
+impl BlockPool {
+    /// `count` pieces, emptied, with the vectors of the last ones as far as they go.
+    fn take(&self, count: usize) -> Vec<Blocks> {
+        let mut pieces = std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()));
+        pieces.truncate(count);
+        pieces.iter_mut().for_each(Blocks::clear);
+        pieces.resize_with(count, Blocks::default);
+        pieces
+    }
+
+    /// Keeps `pieces` for the next evaluation.
+    fn keep(&self, pieces: Vec<Blocks>) {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = pieces;
+    }
+}
+
+/// One residual block: residuals, the parameter columns their Jacobian touches and its
+/// rows over those columns (row-major; or a rank-one block's one row `g`, with `shares`).
+#[derive(Clone, Copy)]
+pub(super) struct Block<'a> {
+    pub(super) residuals: &'a [f64],
+    pub(super) columns: &'a [usize],
+    jacobian: &'a [f64],
+    shares: &'a [f64],
+}
+
+impl<'a> Block<'a> {
     /// Rows whose `JᵀJ` is the block's: the Jacobian's own, or a rank-one block's `g`.
-    pub(super) fn normal_rows(&self) -> &[f64] {
-        &self.jacobian
+    pub(super) fn normal_rows(&self) -> &'a [f64] {
+        self.jacobian
     }
 
     /// Adds the block's `Jᵀr` into `g` (indexed by parameter): row by row, or for a
@@ -54,8 +157,8 @@ impl Rows {
                 add(r, row);
             }
         } else {
-            let along = self.shares.iter().zip(&self.residuals).map(|(u, r)| u * r);
-            add(along.sum(), &self.jacobian);
+            let along = self.shares.iter().zip(self.residuals).map(|(u, r)| u * r);
+            add(along.sum(), self.jacobian);
         }
     }
 
@@ -67,6 +170,69 @@ impl Rows {
             Some(u) => out.extend(self.jacobian.iter().map(|g| u * g)),
             None => out.extend_from_slice(&self.jacobian[k * width..(k + 1) * width]),
         }
+    }
+}
+
+/// Every residual block of a problem at a parameter vector, in pieces made in parallel,
+/// in the order of the samples, strokes and ties; the pieces go back to their pool when
+/// the list is dropped.
+pub(super) struct BlockList<'p> {
+    pieces: Vec<Blocks>,
+    /// The index of each piece's first block, and the blocks in all last.
+    starts: Vec<usize>,
+    pool: &'p BlockPool,
+}
+
+impl Drop for BlockList<'_> {
+    fn drop(&mut self) {
+        self.pool.keep(std::mem::take(&mut self.pieces));
+    }
+}
+
+impl<'p> BlockList<'p> {
+    fn new(pieces: Vec<Blocks>, pool: &'p BlockPool) -> Self {
+        let mut starts = Vec::with_capacity(pieces.len() + 1);
+        starts.push(0);
+        for piece in &pieces {
+            starts.push(starts.last().unwrap() + piece.len());
+        }
+        Self {
+            pieces,
+            starts,
+            pool,
+        }
+    }
+
+    /// Blocks in all.
+    pub(super) fn len(&self) -> usize {
+        *self.starts.last().unwrap()
+    }
+
+    /// Every block, in order.
+    pub(super) fn iter(&self) -> impl Iterator<Item = Block<'_>> {
+        self.range(0..self.len())
+    }
+
+    /// The blocks `range`, in order.
+    pub(super) fn range(&self, range: std::ops::Range<usize>) -> impl Iterator<Item = Block<'_>> {
+        // The piece holding the first block: the last that starts at or before it.
+        let first = self.starts.partition_point(|&s| s <= range.start) - 1;
+        let skip = range.start - self.starts[first];
+        self.pieces[first.min(self.pieces.len())..]
+            .iter()
+            .flat_map(|piece| (0..piece.len()).map(move |b| piece.block(b)))
+            .skip(skip)
+            .take(range.len())
+    }
+
+    /// The blocks' robust cost, summed in order.
+    pub(super) fn cost(&self) -> f64 {
+        self.pieces.iter().flat_map(|p| p.costs.iter()).sum()
+    }
+
+    /// Residuals in all.
+    pub(super) fn residual_count(&self) -> usize {
+        self.pieces.iter().map(|p| p.residuals.len()).sum()
     }
 }
 
@@ -86,12 +252,19 @@ pub(super) struct Tables<'t> {
     pub(super) pixels: Option<Cow<'t, WeightTable>>,
 }
 
-/// The parameter columns of the control points `points` (sorted, each point's block).
-fn columns_of(points: &[u32], per_point: usize) -> Vec<usize> {
-    points
-        .iter()
-        .flat_map(|&j| (0..per_point).map(move |k| j as usize * per_point + k))
-        .collect()
+/// Appends the parameter columns of the control points `points` to `columns`: each
+/// point's block in turn.
+fn extend_columns(columns: &mut Vec<usize>, points: &[u32], per_point: usize) {
+    let start = columns.len();
+    columns.resize(start + points.len() * per_point, 0);
+    for (block, &j) in columns[start..]
+        .chunks_exact_mut(per_point.max(1))
+        .zip(points)
+    {
+        for (k, column) in block.iter_mut().enumerate() {
+            *column = j as usize * per_point + k;
+        }
+    }
 }
 
 impl GeometricProblem<'_> {
@@ -194,20 +367,23 @@ impl GeometricProblem<'_> {
 
     /// The derivatives of the texture value v at a sample (weight row `row`, and `log` from
     /// a moving table when positions are fitted; `dvalue` its derivatives by the local
-    /// attributes) by every parameter of every point of the row, point by point: `w_j ∂v/∂A`
-    /// chained to the parameter, and for a position `−w_j (∂v/∂A · (A_j − A)) ∇ln f_j`.
+    /// attributes) by every parameter of every point of the row, point by point, appended
+    /// to `values`: `w_j ∂v/∂A` chained to the parameter, and for a position
+    /// `−w_j (∂v/∂A · (A_j − A)) ∇ln f_j`.
     fn value_columns(
         &self,
         attributes: &[[f64; LOCAL]],
         factors: &[f64],
-        row: Row,
-        log: Option<LogRow>,
+        (row, log): (Row, Option<LogRow>),
         dvalue: &[f64; LOCAL],
-    ) -> Vec<f64> {
+        values: &mut Vec<f64>,
+    ) {
         let (points, w, _) = row;
         let per_point = self.layout.per_point();
         let mean = log.map(|_| self.values_at(attributes, row, None));
-        let mut out = vec![0.0; points.len() * per_point];
+        let start = values.len();
+        values.resize(start + points.len() * per_point, 0.0);
+        let out = &mut values[start..];
         for (e, (&j, &w)) in points.iter().zip(w).enumerate() {
             let point = &attributes[j as usize];
             let along = log.zip(mean.as_ref()).map(|(log, a)| {
@@ -227,7 +403,6 @@ impl GeometricProblem<'_> {
                 };
             }
         }
-        out
     }
 
     /// The local attributes at a sample whose weight row is `row`, and their world
@@ -341,245 +516,290 @@ impl GeometricProblem<'_> {
     }
 
     /// Every residual block at `x`; Jacobian rows only when asked.
-    pub(super) fn rows(&self, x: &DVector<f64>, with_jacobian: bool) -> Vec<Rows> {
+    pub(super) fn rows(&self, x: &DVector<f64>, with_jacobian: bool) -> BlockList<'_> {
         let set = self.set_at(x);
         let (attributes, factors) = point_attributes(&set, &self.layout);
         let tables = self.tables(&set, with_jacobian);
         let obs = self.observations;
         let s = &self.settings;
         let per_point = self.layout.per_point();
-        let mut blocks: Vec<Rows> = Vec::new();
-        if s.directions {
-            blocks.par_extend(obs.directions.par_iter().enumerate().map(|(i, sample)| {
-                let row = tables.directions.row(i);
+        // Room for a piece's blocks: `residuals` and `shares` per block, and per point of
+        // each block's weight rows (`points`) its columns and `rows` rows of the Jacobian.
+        let room = |blocks: usize, residuals: usize, shares: usize, points: usize, rows: usize| {
+            let columns = if with_jacobian { points * per_point } else { 0 };
+            let shares = if with_jacobian { blocks * shares } else { 0 };
+            [blocks * residuals, columns, columns * rows, shares]
+        };
+        // Pieces of `n` samples or strokes, `piece` to a piece, where they are residuals.
+        let pieces_of = |on: bool, n: usize, piece: usize| if on { n.div_ceil(piece) } else { 0 };
+        let pixels = match (&self.photometric, &tables.pixels) {
+            (Some(photometric), Some(_)) => photometric.samples.len(),
+            _ => 0,
+        };
+        let counts = [
+            pieces_of(s.directions, obs.directions.len(), PIECE),
+            pieces_of(s.levels.is_some(), obs.strokes.len(), STROKE_PIECE),
+            pieces_of(true, pixels, PIECE),
+        ];
+        let mut pieces = self.block_pool.take(counts.iter().sum::<usize>() + 1);
+        let (direction_pieces, rest) = pieces.split_at_mut(counts[0]);
+        let (stroke_pieces, rest) = rest.split_at_mut(counts[1]);
+        let (pixel_pieces, rest) = rest.split_at_mut(counts[2]);
+        let ties = &mut rest[0];
+        let direction = |out: &mut Blocks, i: usize, sample: &Sample| {
+            let row = tables.directions.row(i);
+            let l = self.evaluate(
+                &attributes,
+                sample.position,
+                row,
+                self.direction_correction(i),
+                with_jacobian,
+            );
+            if l.phase.is_none() {
+                return out.finish(0.0);
+            }
+            let points = row.0;
+            let width = points.len() * per_point;
+            if with_jacobian {
+                extend_columns(&mut out.columns, points, per_point);
+            }
+            let ax = sample.pixel_rows[0].cross(sample.normal);
+            let ay = sample.pixel_rows[1].cross(sample.normal);
+            let m = DVec2::new(ax.dot(l.phase_gradient), ay.dot(l.phase_gradient));
+            let q = m.length_squared();
+            let scale2 = s.direction_scale * s.direction_scale;
+            if !(q > 1e-300 && q.is_finite()) {
+                // No vein direction here (the veins lie in the surface): as wrong as a
+                // stroke can be, not free.
+                let r = UNDEFINED_RESIDUAL_SCALES * s.direction_scale;
+                let (rho, drho) = s.loss.rho(r * r / scale2);
+                out.residuals.extend([drho.sqrt() * r, 0.0]);
+                if with_jacobian {
+                    out.jacobian.extend(std::iter::repeat_n(0.0, 2 * width));
+                }
+                return out.finish(0.5 * scale2 * rho);
+            }
+            let u = DVec2::new(m.x * m.x - m.y * m.y, 2.0 * m.x * m.y) / q;
+            let t = sample.tangent;
+            let target = DVec2::new(t.x * t.x - t.y * t.y, 2.0 * t.x * t.y);
+            let r = u - target;
+            let (rho, drho) = s.loss.rho(r.length_squared() / scale2);
+            let root = drho.sqrt();
+            out.residuals.extend([root * r.x, root * r.y]);
+            if with_jacobian {
+                let q2 = q * q;
+                // ∂u/∂m, then ∂u/∂∇φ = ∂u/∂m · [axᵀ; ayᵀ].
+                let (u0x, u0y) = (4.0 * m.x * m.y * m.y / q2, -4.0 * m.y * m.x * m.x / q2);
+                let (u1x, u1y) = (
+                    2.0 * m.y * (m.y * m.y - m.x * m.x) / q2,
+                    2.0 * m.x * (m.x * m.x - m.y * m.y) / q2,
+                );
+                let e0 = (ax * u0x + ay * u0y) * root;
+                let e1 = (ax * u1x + ay * u1y) * root;
+                let columns =
+                    self.columns(&attributes, &factors, row, tables.directions.log_row(i), &l);
+                let start = out.jacobian.len();
+                out.jacobian.resize(start + 2 * width, 0.0);
+                let jac = &mut out.jacobian[start..];
+                for (c, column) in columns.iter().enumerate() {
+                    jac[c] = e0.dot(column.gradient);
+                    jac[width + c] = e1.dot(column.gradient);
+                }
+            }
+            out.finish(0.5 * scale2 * rho)
+        };
+        direction_pieces
+            .par_iter_mut()
+            .zip(obs.directions.par_chunks(PIECE))
+            .enumerate()
+            .for_each(|(c, (out, chunk))| {
+                let first = c * PIECE;
+                let points = (first..first + chunk.len())
+                    .map(|i| tables.directions.row(i).0.len())
+                    .sum();
+                out.reserve(chunk.len(), room(chunk.len(), 2, 0, points, 2));
+                for (k, sample) in chunk.iter().enumerate() {
+                    direction(out, first + k, sample);
+                }
+            });
+        let stroke = |out: &mut Blocks, stroke: &StrokeSamples, levels: Levels| {
+            let range = stroke.levels.clone();
+            if range.len() < 2 {
+                return out.finish(0.0);
+            }
+            // The columns of every point any vertex weighs on (a cost needs none).
+            let mut points: Vec<u32> = Vec::new();
+            if with_jacobian {
+                points.extend(
+                    range
+                        .clone()
+                        .flat_map(|i| tables.levels.row(i).0.iter().copied()),
+                );
+                points.sort_unstable();
+                points.dedup();
+            }
+            let width = points.len() * per_point;
+            let slot = |j: u32| points.binary_search(&j).unwrap_or(0);
+            if with_jacobian {
+                extend_columns(&mut out.columns, &points, per_point);
+            }
+            // φ, image-gradient magnitude and ∂φ/∂θ, ∂g/∂θ (over the block's columns)
+            // at every vertex.
+            let mut vertices = Vec::with_capacity(range.len());
+            let mut undefined: Vec<(f64, f64)> = Vec::new();
+            for i in range {
+                let sample = &obs.levels[i];
+                let row = tables.levels.row(i);
                 let l = self.evaluate(
                     &attributes,
                     sample.position,
                     row,
-                    self.direction_correction(i),
+                    self.level_correction(i),
                     with_jacobian,
                 );
-                let mut rows = Rows::default();
-                if l.phase.is_none() {
-                    return rows;
-                }
-                let points = row.0;
-                let width = points.len() * per_point;
-                if with_jacobian {
-                    rows.columns = columns_of(points, per_point);
-                }
-                let ax = sample.pixel_rows[0].cross(sample.normal);
-                let ay = sample.pixel_rows[1].cross(sample.normal);
-                let m = DVec2::new(ax.dot(l.phase_gradient), ay.dot(l.phase_gradient));
-                let q = m.length_squared();
-                let scale2 = s.direction_scale * s.direction_scale;
-                if !(q > 1e-300 && q.is_finite()) {
-                    // No vein direction here (the veins lie in the surface): as wrong as a
-                    // stroke can be, not free.
-                    let r = UNDEFINED_RESIDUAL_SCALES * s.direction_scale;
+                let Some(phi) = l.phase else { continue };
+                let [ga, gb] = sample.image_gradient_rows;
+                let image_gradient = DVec2::new(ga.dot(l.phase_gradient), gb.dot(l.phase_gradient));
+                let g = image_gradient.length();
+                if !(g > 1e-12 && g.is_finite()) {
+                    // The phase does not change across the surface here: the vertex is
+                    // as far from its vein as a residual can say.
+                    let scale2 = s.level_scale_px * s.level_scale_px;
+                    let r = UNDEFINED_RESIDUAL_SCALES * s.level_scale_px;
                     let (rho, drho) = s.loss.rho(r * r / scale2);
-                    rows.cost = 0.5 * scale2 * rho;
-                    rows.residuals = vec![drho.sqrt() * r, 0.0];
-                    if with_jacobian {
-                        rows.jacobian = vec![0.0; 2 * width];
-                    }
-                    return rows;
+                    undefined.push((0.5 * scale2 * rho, drho.sqrt() * r));
+                    continue;
                 }
-                let u = DVec2::new(m.x * m.x - m.y * m.y, 2.0 * m.x * m.y) / q;
-                let t = sample.tangent;
-                let target = DVec2::new(t.x * t.x - t.y * t.y, 2.0 * t.x * t.y);
-                let r = u - target;
-                let (rho, drho) = s.loss.rho(r.length_squared() / scale2);
-                let root = drho.sqrt();
-                rows.cost = 0.5 * scale2 * rho;
-                rows.residuals = vec![root * r.x, root * r.y];
+                let (mut dphi, mut dg) = (Vec::new(), Vec::new());
                 if with_jacobian {
-                    let q2 = q * q;
-                    // ∂u/∂m, then ∂u/∂∇φ = ∂u/∂m · [axᵀ; ayᵀ].
-                    let (u0x, u0y) = (4.0 * m.x * m.y * m.y / q2, -4.0 * m.y * m.x * m.x / q2);
-                    let (u1x, u1y) = (
-                        2.0 * m.y * (m.y * m.y - m.x * m.x) / q2,
-                        2.0 * m.x * (m.x * m.x - m.y * m.y) / q2,
-                    );
-                    let e0 = (ax * u0x + ay * u0y) * root;
-                    let e1 = (ax * u1x + ay * u1y) * root;
+                    dphi = vec![0.0; width];
+                    dg = vec![0.0; width];
+                    let unit = image_gradient / g;
                     let columns =
-                        self.columns(&attributes, &factors, row, tables.directions.log_row(i), &l);
-                    let mut jac = vec![0.0; 2 * width];
-                    for (c, column) in columns.iter().enumerate() {
-                        jac[c] = e0.dot(column.gradient);
-                        jac[width + c] = e1.dot(column.gradient);
+                        self.columns(&attributes, &factors, row, tables.levels.log_row(i), &l);
+                    for (e, &j) in row.0.iter().enumerate() {
+                        let c = slot(j) * per_point;
+                        for k in 0..per_point {
+                            let column = &columns[e * per_point + k];
+                            dphi[c + k] = column.phase;
+                            let d = column.gradient;
+                            dg[c + k] = unit.dot(DVec2::new(ga.dot(d), gb.dot(d)));
+                        }
                     }
-                    rows.jacobian = jac;
                 }
-                rows
-            }));
-        }
+                vertices.push((phi, g, dphi, dg));
+            }
+            let mut cost = 0.0;
+            for (vertex_cost, r) in &undefined {
+                cost += vertex_cost;
+                out.residuals.push(*r);
+                if with_jacobian {
+                    out.jacobian.extend(std::iter::repeat_n(0.0, width));
+                }
+            }
+            if vertices.len() < 2 {
+                return out.finish(cost);
+            }
+            // The level: profiled (the mean weighted by u = 1/g², so it minimises the
+            // squared pixel distances) or the crest nearest it.
+            let weights: Vec<f64> = vertices.iter().map(|v| 1.0 / (v.1 * v.1)).collect();
+            let total: f64 = weights.iter().sum();
+            let mean = vertices
+                .iter()
+                .zip(&weights)
+                .map(|(v, u)| v.0 * u)
+                .sum::<f64>()
+                / total;
+            let (level, level_derivative) = match levels {
+                Levels::Free => {
+                    // dc = Σ [u dφ + du (φ − c)] / Σu, du = −2 dg / g³.
+                    let mut dc = vec![0.0; if with_jacobian { width } else { 0 }];
+                    for (v, u) in vertices.iter().zip(&weights) {
+                        for (i, d) in dc.iter_mut().enumerate() {
+                            let du = -2.0 * v.3[i] / (v.1 * v.1 * v.1);
+                            *d += (u * v.2[i] + du * (v.0 - mean)) / total;
+                        }
+                    }
+                    (mean, dc)
+                }
+                Levels::Crest => (
+                    s.crest + (mean - s.crest).round(),
+                    vec![0.0; if with_jacobian { width } else { 0 }],
+                ),
+            };
+            let scale2 = s.level_scale_px * s.level_scale_px;
+            for (phi, g, dphi, dg) in &vertices {
+                let r = (phi - level) / g;
+                let (rho, drho) = s.loss.rho(r * r / scale2);
+                let root = drho.sqrt();
+                cost += 0.5 * scale2 * rho;
+                out.residuals.push(root * r);
+                if with_jacobian {
+                    // dr = (dφ − dc) / g − (φ − c) dg / g².
+                    out.jacobian.extend((0..width).map(|i| {
+                        root * ((dphi[i] - level_derivative[i]) / g
+                            - (phi - level) * dg[i] / (g * g))
+                    }));
+                }
+            }
+            out.finish(cost)
+        };
         if let Some(levels) = s.levels {
-            blocks.par_extend(obs.strokes.par_iter().map(|stroke| {
-                let mut rows = Rows::default();
-                let range = stroke.levels.clone();
-                if range.len() < 2 {
-                    return rows;
-                }
-                // The columns of every point any vertex weighs on (a cost needs none).
-                let mut points: Vec<u32> = Vec::new();
-                if with_jacobian {
-                    points.extend(
-                        range
-                            .clone()
-                            .flat_map(|i| tables.levels.row(i).0.iter().copied()),
-                    );
-                    points.sort_unstable();
-                    points.dedup();
-                }
-                let width = points.len() * per_point;
-                let slot = |j: u32| points.binary_search(&j).unwrap_or(0);
-                if with_jacobian {
-                    rows.columns = columns_of(&points, per_point);
-                }
-                // φ, image-gradient magnitude and ∂φ/∂θ, ∂g/∂θ (over the block's columns)
-                // at every vertex.
-                let mut vertices = Vec::with_capacity(range.len());
-                let mut undefined: Vec<(f64, f64)> = Vec::new();
-                for i in range {
-                    let sample = &obs.levels[i];
-                    let row = tables.levels.row(i);
-                    let l = self.evaluate(
-                        &attributes,
-                        sample.position,
-                        row,
-                        self.level_correction(i),
-                        with_jacobian,
-                    );
-                    let Some(phi) = l.phase else { continue };
-                    let [ga, gb] = sample.image_gradient_rows;
-                    let image_gradient =
-                        DVec2::new(ga.dot(l.phase_gradient), gb.dot(l.phase_gradient));
-                    let g = image_gradient.length();
-                    if !(g > 1e-12 && g.is_finite()) {
-                        // The phase does not change across the surface here: the vertex is
-                        // as far from its vein as a residual can say.
-                        let scale2 = s.level_scale_px * s.level_scale_px;
-                        let r = UNDEFINED_RESIDUAL_SCALES * s.level_scale_px;
-                        let (rho, drho) = s.loss.rho(r * r / scale2);
-                        undefined.push((0.5 * scale2 * rho, drho.sqrt() * r));
-                        continue;
+            stroke_pieces
+                .par_iter_mut()
+                .zip(obs.strokes.par_chunks(STROKE_PIECE))
+                .for_each(|(out, chunk)| {
+                    for sample in chunk {
+                        stroke(out, sample, levels);
                     }
-                    let (mut dphi, mut dg) = (Vec::new(), Vec::new());
-                    if with_jacobian {
-                        dphi = vec![0.0; width];
-                        dg = vec![0.0; width];
-                        let unit = image_gradient / g;
-                        let columns =
-                            self.columns(&attributes, &factors, row, tables.levels.log_row(i), &l);
-                        for (e, &j) in row.0.iter().enumerate() {
-                            let c = slot(j) * per_point;
-                            for k in 0..per_point {
-                                let column = &columns[e * per_point + k];
-                                dphi[c + k] = column.phase;
-                                let d = column.gradient;
-                                dg[c + k] = unit.dot(DVec2::new(ga.dot(d), gb.dot(d)));
-                            }
-                        }
-                    }
-                    vertices.push((phi, g, dphi, dg));
-                }
-                for (cost, r) in &undefined {
-                    rows.cost += cost;
-                    rows.residuals.push(*r);
-                    if with_jacobian {
-                        rows.jacobian.extend(std::iter::repeat_n(0.0, width));
-                    }
-                }
-                if vertices.len() < 2 {
-                    return rows;
-                }
-                // The level: profiled (the mean weighted by u = 1/g², so it minimises the
-                // squared pixel distances) or the crest nearest it.
-                let weights: Vec<f64> = vertices.iter().map(|v| 1.0 / (v.1 * v.1)).collect();
-                let total: f64 = weights.iter().sum();
-                let mean = vertices
-                    .iter()
-                    .zip(&weights)
-                    .map(|(v, u)| v.0 * u)
-                    .sum::<f64>()
-                    / total;
-                let (level, level_derivative) = match levels {
-                    Levels::Free => {
-                        // dc = Σ [u dφ + du (φ − c)] / Σu, du = −2 dg / g³.
-                        let mut dc = vec![0.0; if with_jacobian { width } else { 0 }];
-                        for (v, u) in vertices.iter().zip(&weights) {
-                            for (i, d) in dc.iter_mut().enumerate() {
-                                let du = -2.0 * v.3[i] / (v.1 * v.1 * v.1);
-                                *d += (u * v.2[i] + du * (v.0 - mean)) / total;
-                            }
-                        }
-                        (mean, dc)
-                    }
-                    Levels::Crest => (
-                        s.crest + (mean - s.crest).round(),
-                        vec![0.0; if with_jacobian { width } else { 0 }],
-                    ),
-                };
-                let scale2 = s.level_scale_px * s.level_scale_px;
-                for (phi, g, dphi, dg) in &vertices {
-                    let r = (phi - level) / g;
-                    let (rho, drho) = s.loss.rho(r * r / scale2);
-                    let root = drho.sqrt();
-                    rows.cost += 0.5 * scale2 * rho;
-                    rows.residuals.push(root * r);
-                    if with_jacobian {
-                        // dr = (dφ − dc) / g − (φ − c) dg / g².
-                        rows.jacobian.extend((0..width).map(|i| {
-                            root * ((dphi[i] - level_derivative[i]) / g
-                                - (phi - level) * dg[i] / (g * g))
-                        }));
-                    }
-                }
-                rows
-            }));
+                });
         }
         if let (Some(photometric), Some(table)) = (&self.photometric, &tables.pixels) {
-            blocks.par_extend(
-                photometric
-                    .samples
-                    .par_iter()
-                    .enumerate()
-                    .map(|(i, sample)| {
-                        let row = table.row(i);
-                        let a = self.values_at(&attributes, row, self.pixel_correction(i));
-                        let (blend, ids) = self.textures.blend(row, true);
-                        let (value, dvalue) = local_value(
-                            &blend[..ids],
-                            &self.params,
-                            sample.position,
-                            &a,
-                            self.turbulence_on,
-                            with_jacobian,
-                        );
-                        let log = table.log_row(i);
-                        let columns = with_jacobian
-                            .then(|| self.value_columns(&attributes, &factors, row, log, &dvalue));
-                        self.pixel_rows(photometric, sample, (row, log), value, columns)
-                    }),
-            );
+            let pixel = |out: &mut Blocks, i: usize, sample: &ColourSample| {
+                let row = table.row(i);
+                let a = self.values_at(&attributes, row, self.pixel_correction(i));
+                let (blend, ids) = self.textures.blend(row, true);
+                let (value, dvalue) = local_value(
+                    &blend[..ids],
+                    &self.params,
+                    sample.position,
+                    &a,
+                    self.turbulence_on,
+                    with_jacobian,
+                );
+                let row = (row, table.log_row(i));
+                let start = with_jacobian.then_some(out.jacobian.len());
+                if with_jacobian {
+                    self.value_columns(&attributes, &factors, row, &dvalue, &mut out.jacobian);
+                }
+                self.pixel_rows(out, photometric, sample, row, value, start);
+            };
+            pixel_pieces
+                .par_iter_mut()
+                .zip(photometric.samples.par_chunks(PIECE))
+                .enumerate()
+                .for_each(|(c, (out, chunk))| {
+                    let first = c * PIECE;
+                    let points = (first..first + chunk.len())
+                        .map(|i| table.row(i).0.len())
+                        .sum();
+                    let rows = if table.log_row(first).is_some() { 3 } else { 1 };
+                    out.reserve(chunk.len(), room(chunk.len(), 3, 3, points, rows));
+                    for (k, sample) in chunk.iter().enumerate() {
+                        pixel(out, first + k, sample);
+                    }
+                });
         }
         if s.prior_weight > 0.0 {
             let root = s.prior_weight.sqrt();
             for i in 0..self.layout.len() {
                 let r = root * (x[i] - self.start[i]);
-                blocks.push(Rows {
-                    residuals: vec![r],
-                    columns: if with_jacobian { vec![i] } else { Vec::new() },
-                    jacobian: if with_jacobian {
-                        vec![root]
-                    } else {
-                        Vec::new()
-                    },
-                    cost: 0.5 * r * r,
-                    ..Rows::default()
-                });
+                ties.residuals.push(r);
+                if with_jacobian {
+                    ties.columns.push(i);
+                    ties.jacobian.push(root);
+                }
+                ties.finish(0.5 * r * r);
             }
         }
         // Every parameter of a point against the same of the other; positions only where
@@ -597,40 +817,32 @@ impl GeometricProblem<'_> {
                 for k in (0..per_point).filter(|&k| positions || self.layout.local(k) < POSITION) {
                     let (ia, ib) = (a * per_point + k, b * per_point + k);
                     let r = root * (x[ia] - x[ib]);
-                    blocks.push(Rows {
-                        residuals: vec![r],
-                        columns: if with_jacobian {
-                            vec![ia, ib]
-                        } else {
-                            Vec::new()
-                        },
-                        jacobian: if with_jacobian {
-                            vec![root, -root]
-                        } else {
-                            Vec::new()
-                        },
-                        cost: 0.5 * r * r,
-                        ..Rows::default()
-                    });
+                    ties.residuals.push(r);
+                    if with_jacobian {
+                        ties.columns.extend([ia, ib]);
+                        ties.jacobian.extend([root, -root]);
+                    }
+                    ties.finish(0.5 * r * r);
                 }
             }
         }
-        blocks
+        BlockList::new(pieces, &self.block_pool)
     }
 
     /// The residual block of one pixel of `photometric`, from the texture value `value` at
     /// its surface point (weight row `row`, and `ln f`'s derivatives when positions move),
-    /// with its Jacobian if given the value's derivatives by the row's parameters,
-    /// `columns` ([`Self::value_columns`]). A position moves the palette's weights too:
-    /// `∂C/∂c_j = −w_j (C_j − C) ∇ln f_j`.
+    /// into `out`; with its Jacobian where the value's derivatives by the row's parameters
+    /// ([`Self::value_columns`]) were appended to `out.jacobian` from `jacobian` on. A
+    /// position moves the palette's weights too: `∂C/∂c_j = −w_j (C_j − C) ∇ln f_j`.
     fn pixel_rows(
         &self,
+        out: &mut Blocks,
         photometric: &Photometric,
         sample: &ColourSample,
         (row, log): (Row, Option<LogRow>),
         value: f64,
-        columns: Option<Vec<f64>>,
-    ) -> Rows {
+        jacobian: Option<usize>,
+    ) {
         let (points, w, _) = row;
         let (mut c1, mut c2) = ([0.0; 3], [0.0; 3]);
         for (&j, w) in points.iter().zip(w) {
@@ -648,32 +860,29 @@ impl GeometricProblem<'_> {
             .loss
             .rho(r.iter().map(|v| v * v).sum::<f64>() / scale2);
         let root = (photometric.weight * drho).sqrt() / photometric.scale;
-        let mut rows = Rows {
-            residuals: r.iter().map(|v| root * v).collect(),
-            cost: 0.5 * photometric.weight * rho,
-            ..Rows::default()
-        };
-        let Some(columns) = columns else {
-            return rows;
+        out.residuals.extend(r.iter().map(|v| root * v));
+        let cost = 0.5 * photometric.weight * rho;
+        let Some(start) = jacobian else {
+            return out.finish(cost);
         };
         let per_point = self.layout.per_point();
-        rows.columns = columns_of(points, per_point);
+        extend_columns(&mut out.columns, points, per_point);
         if log.is_none() {
             // The palette's weights are fixed: row c is `root f (C2 − C1)_c ∂v/∂θ`.
             let a: [f64; 3] = std::array::from_fn(|c| root * f * (c2[c] - c1[c]));
             let norm = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-            rows.shares = if norm > 0.0 {
-                a.iter().map(|v| v / norm).collect()
+            if norm > 0.0 {
+                out.shares.extend(a.iter().map(|v| v / norm));
             } else {
-                vec![1.0, 0.0, 0.0]
-            };
-            let mut g = columns;
-            g.iter_mut().for_each(|d| *d *= norm);
-            rows.jacobian = g;
-            return rows;
+                out.shares.extend([1.0, 0.0, 0.0]);
+            }
+            out.jacobian[start..].iter_mut().for_each(|d| *d *= norm);
+            return out.finish(cost);
         }
+        let columns = out.jacobian.split_off(start);
         let width = columns.len();
-        let mut jacobian = vec![0.0; 3 * width];
+        out.jacobian.resize(start + 3 * width, 0.0);
+        let jacobian = &mut out.jacobian[start..];
         for (i, column) in columns.iter().enumerate() {
             let (e, local) = (i / per_point, self.layout.local(i % per_point));
             // ∂(w_j)/∂c_j's share of the palette: −w_j ∇ln f_j times the colours'
@@ -690,7 +899,86 @@ impl GeometricProblem<'_> {
                 jacobian[c * width + i] = root * f * d;
             }
         }
-        rows.jacobian = jacobian;
-        rows
+        out.finish(cost)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Pieces of `lengths` blocks, block b of the whole list holding the one residual b.
+    fn list<'p>(lengths: &[usize], pool: &'p BlockPool) -> BlockList<'p> {
+        let mut next = 0.0;
+        let pieces = lengths
+            .iter()
+            .map(|&n| {
+                let mut piece = Blocks::default();
+                for _ in 0..n {
+                    piece.residuals.push(next);
+                    piece.columns.push(next as usize);
+                    piece.jacobian.push(1.0);
+                    piece.finish(next);
+                    next += 1.0;
+                }
+                piece
+            })
+            .collect();
+        BlockList::new(pieces, pool)
+    }
+
+    #[test]
+    fn a_range_of_blocks_crosses_pieces_and_skips_empty_ones() {
+        let pool = BlockPool::default();
+        let blocks = list(&[0, 3, 0, 0, 2, 4, 0], &pool);
+        assert_eq!(blocks.len(), 9);
+        assert_eq!(blocks.residual_count(), 9);
+        assert_eq!(blocks.cost(), (0..9).sum::<usize>() as f64);
+        for start in 0..=9 {
+            for end in start..=9 {
+                let seen: Vec<f64> = blocks.range(start..end).map(|b| b.residuals[0]).collect();
+                let expected: Vec<f64> = (start..end).map(|b| b as f64).collect();
+                assert_eq!(seen, expected, "blocks {start}..{end}");
+            }
+        }
+        assert_eq!(list(&[], &pool).iter().count(), 0);
+    }
+
+    #[test]
+    fn dropped_blocks_leave_their_vectors_to_the_next_evaluation() {
+        let pool = BlockPool::default();
+        let room = {
+            let blocks = list(&[PIECE, 5], &pool);
+            blocks.pieces[0].residuals.capacity()
+        };
+        let pieces = pool.take(3);
+        assert_eq!(pieces.len(), 3);
+        assert!(
+            pieces
+                .iter()
+                .all(|p| p.costs.is_empty() && p.residuals.is_empty())
+        );
+        assert_eq!(pieces[0].residuals.capacity(), room);
+    }
+
+    #[test]
+    fn a_rank_one_block_expands_to_its_rows() {
+        let mut piece = Blocks::default();
+        piece.residuals.extend([1.0, 2.0]);
+        piece.columns.extend([4, 7]);
+        piece.jacobian.extend([3.0, -2.0]);
+        piece.shares.extend([0.6, 0.8]);
+        piece.finish(0.0);
+        let pool = BlockPool::default();
+        let blocks = BlockList::new(vec![piece], &pool);
+        let block = blocks.iter().next().unwrap();
+        let mut row = Vec::new();
+        block.jacobian_row(1, &mut row);
+        assert_eq!(row, vec![0.8 * 3.0, 0.8 * -2.0]);
+        let mut gradient = vec![0.0; 8];
+        block.add_gradient(&mut gradient);
+        // Jᵀr = (u · r) g with u · r = 0.6 + 1.6.
+        assert!((gradient[4] - 2.2 * 3.0).abs() < 1e-12);
+        assert!((gradient[7] + 2.2 * 2.0).abs() < 1e-12);
     }
 }

@@ -23,7 +23,8 @@ use crate::tcf::{ControlSet, Tcf};
 use super::{FitState, Stage};
 use crate::fit::colours::{ColourFit, ColourSample, linear_palette, solve_colours};
 use crate::fit::context::FitContext;
-use crate::fit::problem::{GeometricProblem, Photometric};
+use crate::fit::problem::{BlockPool, GeometricProblem, Photometric};
+use crate::fit::sparse::NormalPlan;
 use crate::fit::weights::WeightTable;
 use crate::texture::PatternParams;
 
@@ -166,6 +167,11 @@ impl Stage for PixelRounds {
         } else {
             (PIXEL_ROUNDS, PIXEL_COST_TOLERANCE)
         };
+        // The plan of the normal equations and the residual blocks' vectors, handed from
+        // round to round: the rounds' residuals see the same parameters, only the
+        // palette and scale change (where positions are fitted, the weights' points move
+        // with them, and each round plans its own).
+        let mut carried: Option<(NormalPlan, BlockPool)> = None;
         for round in 1..=rounds {
             if data.samples.is_empty() || fit.control.interrupted() {
                 break;
@@ -173,7 +179,7 @@ impl Stage for PixelRounds {
             if round > 1 {
                 data.solve_palette(fit, &state.set);
             }
-            let problem = data.attach(
+            let mut problem = data.attach(
                 fit.problem(
                     &state.free,
                     &state.set,
@@ -183,9 +189,19 @@ impl Stage for PixelRounds {
                 data.palette.clone(),
                 solver.photometric_weight,
             );
+            if let Some((plan, pool)) = carried.take() {
+                problem.normal_plan = plan.into();
+                problem.block_pool = pool;
+            }
             let (x, summary) =
                 fit.solve_within(&format!("pixels {round}"), &problem, cost_tolerance)?;
             state.set = problem.set_at(&x);
+            if !problem.layout.moves_positions() {
+                carried = problem
+                    .normal_plan
+                    .take()
+                    .map(|plan| (plan, std::mem::take(&mut problem.block_pool)));
+            }
             let settled =
                 summary.start_cost - summary.end_cost <= PIXEL_ROUND_TOLERANCE * summary.start_cost;
             state.log.push(summary);
