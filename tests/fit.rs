@@ -1605,3 +1605,43 @@ fn crests_and_plain_pixel_rounds_end_on_their_own_tolerances_where_the_pixels_re
          {crest_iterations}"
     );
 }
+
+#[test]
+fn the_periods_pricing_crests_end_on_the_crests_tolerance_where_the_pixels_refine() {
+    // With the global start the periods stage refines every end of the directions by the
+    // crests before it compares them, and hands the chosen one's on as the crests stage:
+    // with the solver's tolerance at 1e-12 and the pixel stage following, each of those
+    // ends when a step gains less than 1e-5 of its cost.
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(
+        dir.path(),
+        TURNED,
+        r#"{"fit": ["rotation", "scale"], "solver": {"tolerance": 1e-12}}"#,
+    );
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let summary = fit_quietly(&data, &dir.path().join("fit"));
+    let names: Vec<String> = summary["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap().to_string())
+        .collect();
+    let mut priced: Vec<&str> = names
+        .iter()
+        .map(String::as_str)
+        .filter(|n| n.starts_with("crests pricing"))
+        .collect();
+    assert!(
+        !priced.is_empty(),
+        "no end was priced on the crests: {names:?}"
+    );
+    priced.push("crests");
+    for name in priced {
+        let (gain, iterations) = last_gain(&summary, name);
+        assert!(
+            (1e-12..1e-5).contains(&gain),
+            "{name}: the last gain {gain:e} after {iterations} iterations"
+        );
+    }
+}

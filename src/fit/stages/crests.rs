@@ -8,9 +8,10 @@
 //! in the scale, so it needs the directions and the periods before it to start within a
 //! fraction of a period of the truth. Where the photographs' pixels refine the geometry
 //! after it (`solver.photometric_weight` above 0, and pixels on the object), it ends when
-//! an iteration lowers its cost by less than [`REFINED_COST_TOLERANCE`]. The crests the
-//! periods stage prices, and hands on to this stage, run to the solver's `tolerance`:
-//! they compare ends.
+//! an iteration lowers its cost by less than [`REFINED_COST_TOLERANCE`], and so do the
+//! crests the periods stage prices ends on and hands on to this stage ([`cost_tolerance`]):
+//! a cost within a fraction of a per cent of the converged one does not blur the 5 % and
+//! 1 % margins those comparisons ask for.
 
 use crate::error::Result;
 use crate::project::Levels;
@@ -23,7 +24,10 @@ use crate::fit::context::{FitContext, Octave};
 /// larger). On the 1 000-point round trip of `scripts/fit_scaling.py` they then end at
 /// iteration 22 instead of the cap of 100, at a cost 0.5 % above the cap's, in 2.7 s
 /// instead of 12 s; after the pixels the median axis error is 0.347°, against 0.371° from
-/// crests run to the cap.
+/// crests run to the cap. On the hard round trips (`scripts/hard_round_trips.py --seeds 5`)
+/// the periods' pricing crests ending so left every scene meeting its goal on the same
+/// seeds, with and without the photographs' field, and the 25 fits with it took 131 s
+/// instead of 156 s.
 const REFINED_COST_TOLERANCE: f64 = 1e-5;
 
 /// The crests stage at one level of the turbulence schedule.
@@ -50,12 +54,19 @@ impl Stage for Crests {
             return Ok(state);
         }
         let problem = fit.problem(&fields, &state.set, Some(levels), self.octave.octaves);
-        let refined = fit.solver().photometric_weight > 0.0 && !fit.colour_samples()?.is_empty();
-        let cost_tolerance = if refined { REFINED_COST_TOLERANCE } else { 0.0 };
-        let (x, summary) = fit.solve_within(&name, &problem, cost_tolerance)?;
+        let (x, summary) = fit.solve_within(&name, &problem, cost_tolerance(fit)?)?;
         state.set = problem.set_at(&x);
         state.free = fields;
         state.log.push(summary);
         Ok(state)
     }
+}
+
+/// The share of their cost below which an iteration's gain ends the crests, here and where
+/// the periods stage prices ends on them: [`REFINED_COST_TOLERANCE`] where the pixel stage
+/// refines the geometry after them (`solver.photometric_weight` above 0, and pixels on
+/// the object), else 0 (the solver's `tolerance` rules).
+pub(super) fn cost_tolerance(fit: &FitContext<'_>) -> Result<f64> {
+    let refined = fit.solver().photometric_weight > 0.0 && !fit.colour_samples()?.is_empty();
+    Ok(if refined { REFINED_COST_TOLERANCE } else { 0.0 })
 }

@@ -24,6 +24,7 @@ use glam::DVec3;
 use crate::tcf::ControlSet;
 use crate::tcf::texture_space::rotation;
 
+use super::crests;
 use super::directions::SECOND_START_GAIN;
 use super::pixels::pixels_rms;
 use super::{DirectionEnd, FitState, Stage};
@@ -71,6 +72,7 @@ impl Stage for Periods {
         // narrow: a right geometry a little off in scale costs more, unrefined, than a
         // wrong one whose periods the strokes just gave.
         let levels = fit.solver().levels;
+        let tolerance = crests::cost_tolerance(fit)?;
         let mut best: Option<(usize, f64, WithPeriods)> = None;
         let mut pricing = Vec::new();
         let mut refined = Vec::new();
@@ -83,7 +85,8 @@ impl Stage for Periods {
                     .stages
                     .get(end.log_index)
                     .map_or("directions".into(), |s| s.name.replace(NOT_KEPT, ""));
-                let (x, summary) = fit.solve(&format!("crests pricing the {label}"), &problem)?;
+                let name = format!("crests pricing the {label}");
+                let (x, summary) = fit.solve_within(&name, &problem, tolerance)?;
                 let c = summary.end_cost;
                 pricing.push(summary);
                 refined.push(problem.set_at(&x));
@@ -238,9 +241,10 @@ impl Periods {
             return Ok(state);
         }
         let (octaves, levels) = (self.octave.octaves, fit.solver().levels);
+        let tolerance = crests::cost_tolerance(fit)?;
         let refine = |set: &ControlSet, name: &str| -> Result<(ControlSet, StageSummary)> {
             let problem = fit.problem(fields, set, Some(levels), octaves);
-            let (x, summary) = fit.solve(name, &problem)?;
+            let (x, summary) = fit.solve_within(name, &problem, tolerance)?;
             Ok((problem.set_at(&x), summary))
         };
         let (mut refined, mut summary) = match state.crests.take() {
