@@ -387,13 +387,8 @@ impl<'d> FitContext<'d> {
         // Gauss–Newton curvature overstates the cost's: at 300 control points the pixel
         // stage's steps gained 1.9 times their prediction for tens of iterations on end.
         // The strokes' stages are not extended: on a winding drum it sent one seed in
-        // five into another basin. Theirs is the opposite error: at 1 000 control points
-        // the directions' cost curved 2.2–2.6 times as much along the steps as the
-        // normal equations say (the direction residuals' own curvature), so the damping
-        // settled where it shortened every step, and the runs stopped at the cap. Sized,
-        // their steps fit the curve they meet.
+        // five into another basin.
         solver.extend_steps = problem.photometric.is_some();
-        solver.size_curvature = !solver.extend_steps;
         let m = minimise(problem, start, solver, settings.max_iterations)
             .map_err(|e| Error::Failed(format!("the {name} stage failed: {e}")))?;
         let summary = StageSummary {

@@ -10,10 +10,7 @@
 //! taken when the actual cost reduction is a positive share ρ of the predicted one; λ then
 //! shrinks by `max(⅓, 1 − (2ρ − 1)³)` (Nielsen 1999), otherwise it grows by ν, ν doubling
 //! on each refusal. Where asked ([`LevenbergMarquardt::extend_steps`]), a step that gained
-//! more than [`EXTEND_ABOVE`] of its prediction is doubled while the cost keeps falling;
-//! where asked ([`LevenbergMarquardt::size_curvature`]), `H` is sized by the curvature the
-//! last step tried met along it, where that is above the model's (the residuals' own
-//! second derivatives, which Gauss–Newton leaves out). Directions the residuals cannot see have zero gradient, so they never
+//! more than [`EXTEND_ABOVE`] of its prediction is doubled while the cost keeps falling. Directions the residuals cannot see have zero gradient, so they never
 //! move, and parameters they barely see (a diagonal of H below [`HOLD_BELOW`] of the
 //! largest) are held: the gauge holds without priors.
 //!
@@ -168,17 +165,8 @@ pub struct LevenbergMarquardt {
     /// Whether an accepted step that gained more than [`EXTEND_ABOVE`] of its prediction
     /// is doubled while the cost keeps falling (at most [`EXTENSIONS`] times).
     pub extend_steps: bool,
-    /// Whether the model is `f + gᵀδ + ½ κ δᵀHδ`, with `κ` the cost's curvature along the
-    /// last step tried over the model's, `2 (f(x + δ) − f − gᵀδ) / δᵀHδ`, held within
-    /// `[1, MAX_SIZING]`: each step is the damped Gauss–Newton one over `κ`. Where the
-    /// residuals' own second derivatives (which `JᵀJ` leaves out) make the cost curve more
-    /// than the model says, the model's steps overshoot, and the damping would otherwise
-    /// settle where it shortens them in every direction, the valleys' flat ones too.
-    /// Dennis, Gay and Welsch's NL2SOL (1981) sizes its second-order term so.
-    pub size_curvature: bool,
     lambda: f64,
     nu: f64,
-    sizing: f64,
     cost: f64,
     termination: Option<Termination>,
     /// Cost after every iteration (the first entry is the start).
@@ -199,10 +187,8 @@ impl Default for LevenbergMarquardt {
             step_tolerance: 1e-10,
             initial_damping: 1e-3,
             extend_steps: false,
-            size_curvature: false,
             lambda: 1e-3,
             nu: 2.0,
-            sizing: 1.0,
             cost: f64::INFINITY,
             termination: None,
             history: Vec::new(),
@@ -247,9 +233,6 @@ pub const HOLD_BELOW: f64 = 1e-10;
 const EXTEND_ABOVE: f64 = 1.5;
 /// Doublings of a step at most.
 const EXTENSIONS: usize = 3;
-/// The most [`LevenbergMarquardt::size_curvature`] multiplies `H` by: a step that met ten
-/// times the model's curvature is as likely a kink as a curve.
-const MAX_SIZING: f64 = 10.0;
 /// Refused steps in one iteration before giving up.
 const MAX_REFUSALS: usize = 40;
 
@@ -277,7 +260,6 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
         self.cost = cost;
         self.lambda = self.initial_damping;
         self.nu = 2.0;
-        self.sizing = 1.0;
         self.termination = None;
         self.history = vec![cost];
         Ok((state.cost(cost), None))
@@ -330,34 +312,21 @@ impl<O: NormalEquations> Solver<O, LmState> for LevenbergMarquardt {
             let clock = std::time::Instant::now();
             let solved = lin.hessian.solve(&shift, &held, &(-&lin.gradient));
             self.profile.factoring_seconds += clock.elapsed().as_secs_f64();
-            let Some(mut step) = solved else {
+            let Some(step) = solved else {
                 self.lambda *= self.nu;
                 self.nu *= 2.0;
                 continue;
             };
-            let sizing = if self.size_curvature {
-                self.sizing
-            } else {
-                1.0
-            };
-            step /= sizing;
             let mut curvature = lin.hessian.apply(&step);
             for i in (0..n).filter(|&i| held[i]) {
                 curvature[i] = 0.0;
             }
-            let slope = lin.gradient.dot(&step);
-            let model_curvature = step.dot(&curvature);
-            let predicted = -(slope + 0.5 * sizing * model_curvature);
+            let predicted = -(lin.gradient.dot(&step) + 0.5 * step.dot(&curvature));
             let candidate = &x + &step;
             let clock = std::time::Instant::now();
             let cost = problem.problem("cost", |p| p.cost(&candidate))?;
             self.profile.residuals_seconds += clock.elapsed().as_secs_f64();
             self.profile.cost_evaluations += 1;
-            if self.size_curvature && cost.is_finite() && model_curvature > 0.0 {
-                let met = 2.0 * (cost - lin.cost - slope) / model_curvature;
-                // `clamp` keeps a NaN: rounding of a cost of zero can make one.
-                self.sizing = if met >= 1.0 { met.min(MAX_SIZING) } else { 1.0 };
-            }
             let rho = (lin.cost - cost) / predicted;
             if cost.is_finite() && predicted > 0.0 && rho > 0.0 {
                 self.lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
@@ -523,50 +492,6 @@ mod tests {
                 evaluation_seconds: None,
             })
         }
-    }
-
-    /// Residuals `|x − c_i|² + 2` about three points of the plane: none can vanish, and
-    /// each curves the cost along every step beyond what `JᵀJ` says (`Σ r_i ∇²r_i` is
-    /// `2 Σ r_i I`, larger than `JᵀJ` at the minimum).
-    fn curving(x: &DVector<f64>) -> (DVector<f64>, DMatrix<f64>) {
-        let centres = [[-1.0, 0.0], [1.0, 0.0], [0.0, 1.5]];
-        let r = centres.map(|c| (x[0] - c[0]).powi(2) + (x[1] - c[1]).powi(2) + 2.0);
-        let j = centres.map(|c| [2.0 * (x[0] - c[0]), 2.0 * (x[1] - c[1])]);
-        (
-            DVector::from_row_slice(&r),
-            DMatrix::from_row_slice(3, 2, j.as_flattened()),
-        )
-    }
-
-    #[test]
-    fn sized_curvature_reaches_the_same_minimum_in_fewer_iterations() {
-        let start = DVector::from_vec(vec![2.0, -1.5]);
-        let run = |size_curvature: bool| {
-            let solver = LevenbergMarquardt {
-                size_curvature,
-                cost_tolerance: 1e-14,
-                ..LevenbergMarquardt::default()
-            };
-            minimise(Residuals(curving), start.clone(), solver, 500).unwrap()
-        };
-        let (plain, sized) = (run(false), run(true));
-        assert!(plain.termination.converged() && sized.termination.converged());
-        assert!(
-            (&plain.x - &sized.x).amax() < 1e-6,
-            "{} against {}",
-            plain.x,
-            sized.x
-        );
-        // The minimum: the gradient Σ r_i ∇r_i vanishes there.
-        let (r, j) = curving(&sized.x);
-        assert!((j.transpose() * r).amax() < 1e-6);
-        // 10 against 24 when written.
-        assert!(
-            3 * sized.iterations < 2 * plain.iterations,
-            "sized {} iterations, plain {}",
-            sized.iterations,
-            plain.iterations
-        );
     }
 
     #[test]
