@@ -749,6 +749,17 @@ mod tests {
             .collect()
     }
 
+    /// Numbers in [−½, ½) from a linear congruential generator seeded with `seed`: the same
+    /// on every machine, so a failure can be replayed.
+    fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
     /// Groups of rows over overlapping points, some sharing their point sets, with the dense
     /// Jacobian they make together.
     fn groups() -> (Vec<OwnedGroup>, DMatrix<f64>) {
@@ -756,13 +767,7 @@ mod tests {
         let sets: [&[usize]; 5] = [&[0, 2, 5], &[5, 2, 0], &[1], &[3, 4, 5, 6], &[6, 0]];
         let mut groups = Vec::new();
         let mut dense_rows: Vec<Vec<f64>> = Vec::new();
-        let mut seed = 1u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut next = uniform(1);
         for (n, set) in sets.iter().enumerate() {
             let columns: Vec<usize> = set
                 .iter()
@@ -858,13 +863,7 @@ mod tests {
         // are specialised for and one they are not: every entry must be, bit for bit,
         // the sum over the rows in order of row[a] row[b] (a the lower local index, its
         // zero rows skipped).
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut next = uniform(7);
         for size in [1, 3, 6, 7] {
             for rows in [2, PAIRWISE_ROWS, PAIRWISE_ROWS + 1, 40] {
                 let points = [4usize, 1, 3];
