@@ -140,6 +140,7 @@ fn linearisation(c: &mut Criterion) {
                 exact_phase_gradient: true,
             },
             start: start.clone(),
+            rotation_prior: Vec::new(),
             neighbours: Vec::new(),
             photometric: None,
             nearest: 0,

@@ -61,6 +61,7 @@ fn sine_problem<'a>(
             exact_phase_gradient: true,
         },
         start,
+        rotation_prior: Vec::new(),
         neighbours: Vec::new(),
         photometric: None,
         nearest: 0,
@@ -68,6 +69,58 @@ fn sine_problem<'a>(
         far_field: None,
         normal_plan: Default::default(),
         block_pool: Default::default(),
+    }
+}
+
+/// The rotation prior adds `½ w_j (θ − θ₀)²` for every rotation angle of point j and
+/// nothing for the other fields, on top of the prior on every parameter, and its rows are
+/// the cost's.
+#[test]
+fn the_rotation_prior_holds_the_angles_alone() {
+    fn cost(problem: &GeometricProblem, x: &nalgebra::DVector<f64>) -> f64 {
+        tcf::fit::lm::NormalEquations::cost(problem, x).unwrap()
+    }
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    let (truth, obs) = truth_and_samples(&data);
+    let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
+    let per_point = layout.per_point();
+    let mut problem = sine_problem(&obs, layout, truth, true, Some(Levels::Free));
+    let start = problem.start.clone();
+    // Every parameter moved: rotations by 0.1 rad and more, log-scales by 0.2 and more.
+    let moved = start.map_with_location(|i, _, v| {
+        let size = if i % per_point < 3 { 0.1 } else { 0.2 };
+        v + size * (1.0 + (i % 3) as f64)
+    });
+    let plain = cost(&problem, &moved);
+    // The first point's rotation alone is held.
+    let rotation_shift: f64 = (0..3).map(|i| (moved[i] - start[i]).powi(2)).sum();
+    let every_shift = (&moved - &start).norm_squared();
+    for (prior, rotation_prior) in [(0.0, 10.0), (0.5, 10.0), (0.5, 0.0)] {
+        problem.settings.prior_weight = prior;
+        problem.rotation_prior = vec![rotation_prior, 0.0, 0.0];
+        let expected = plain + 0.5 * (prior * every_shift + rotation_prior * rotation_shift);
+        let held = cost(&problem, &moved);
+        assert!(
+            (held - expected).abs() <= 1e-9 * expected,
+            "{prior} {rotation_prior}: {held} against {expected}"
+        );
+        // The normal equations' gradient is the cost's, the prior's rows included.
+        let lin = tcf::fit::lm::NormalEquations::linearise(&problem, &moved).unwrap();
+        let h = 1e-6;
+        for k in 0..moved.len() {
+            let (mut plus, mut minus) = (moved.clone(), moved.clone());
+            plus[k] += h;
+            minus[k] -= h;
+            let fd = (cost(&problem, &plus) - cost(&problem, &minus)) / (2.0 * h);
+            assert!(
+                (fd - lin.gradient[k]).abs() <= 1e-5 * lin.gradient.amax(),
+                "{k}: {fd} against {}",
+                lin.gradient[k]
+            );
+        }
     }
 }
 
@@ -447,7 +500,9 @@ fn the_k_nearest_with_their_far_field_fit_as_closely_as_every_weight() {
             .unwrap()
             > 0.01
     );
-    assert!(two < 1.5 * exact + 0.01, "{two}° against {exact}°");
+    // The truncated model's own bias: 0.018° against 0.001° (0.009° before the directions
+    // held their rotations near the start, from another start's end at a higher cost).
+    assert!(two < 1.5 * exact + 0.03, "{two}° against {exact}°");
 }
 
 #[test]

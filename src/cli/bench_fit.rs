@@ -76,6 +76,7 @@ pub fn run(args: &BenchFitArgs) -> Result<()> {
             exact_phase_gradient: true,
         },
         start: x0.clone(),
+        rotation_prior: Vec::new(),
         neighbours: Vec::new(),
         photometric: None,
         nearest: 0,

@@ -321,6 +321,7 @@ impl<'d> FitContext<'d> {
             turbulence_on: self.turbulence_on && octaves > 0,
             settings: ResidualSettings::of_project(self.project(), levels, self.crest),
             start,
+            rotation_prior: Vec::new(),
             neighbours: self.neighbours.clone(),
             photometric: None,
             nearest: self.solver().nearest as usize,

@@ -109,6 +109,7 @@ pub fn measure_strokes(dataset: &Dataset, set: &ControlSet) -> Option<StrokeMeas
         turbulence_on: turbulent && project.pattern.octaves > 0,
         settings: ResidualSettings::of_project(project, Some(solver.levels), crest),
         start: Layout::for_textures(&[FitField::Rotation], points, textures.ids()).pack(set),
+        rotation_prior: Vec::new(),
         neighbours: Vec::new(),
         photometric: None,
         nearest: solver.nearest as usize,

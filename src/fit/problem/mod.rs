@@ -20,7 +20,8 @@
 //! The Jacobian is exact, the image gradient in the denominator and the profiled level
 //! included (robust weights are held, as usual).
 //!
-//! Two priors, each with its weight: closeness of every parameter to its start, and
+//! Two priors, each with its weight: closeness of every parameter to its start (and of a
+//! point's rotation angles, with a weight of the point's own where a stage asks it), and
 //! smoothness, each parameter of a control point against the same of its neighbours.
 //!
 //! Every residual block r is robustly weighted: its cost is `½ σ² ρ(|r|²/σ²)` and its rows
@@ -152,6 +153,10 @@ pub struct GeometricProblem<'a> {
     pub settings: ResidualSettings,
     /// The start, for the prior.
     pub start: DVector<f64>,
+    /// Per control point, the weight of a further prior towards the start on its rotation
+    /// angles, per squared radian (empty: none; the directions stage's,
+    /// [`crate::fit::stages::directions::ROTATION_PRIOR_WEIGHT`]).
+    pub rotation_prior: Vec<f64>,
     /// Pairs of neighbouring control points, for the smoothness prior.
     pub neighbours: Vec<(usize, usize)>,
     /// Photograph pixels, when the stage fits the geometry to them too.
@@ -201,6 +206,7 @@ impl GeometricProblem<'_> {
             turbulence_on: self.turbulence_on,
             settings: self.settings,
             start: self.start.clone(),
+            rotation_prior: self.rotation_prior.clone(),
             neighbours: of_j(&self.neighbours),
             photometric: None,
             nearest: self.nearest,

@@ -17,6 +17,7 @@ use super::far_field::Correction;
 use super::layout::point_attributes;
 use super::{GeometricProblem, POSITION, Photometric, TIE_WEIGHT, UNDEFINED_RESIDUAL_SCALES};
 use crate::fit::colours::ColourSample;
+use crate::fit::local::index::ROTATION;
 use crate::fit::local::{LOCAL, LocalDerivatives, local_derivatives, local_value};
 use crate::fit::observations::{Sample, StrokeSamples};
 use crate::fit::weights::{LogRow, Row, WeightTable, Weighting};
@@ -790,9 +791,20 @@ impl GeometricProblem<'_> {
                     }
                 });
         }
-        if s.prior_weight > 0.0 {
-            let root = s.prior_weight.sqrt();
+        if s.prior_weight > 0.0 || !self.rotation_prior.is_empty() {
+            let rotation = ROTATION..ROTATION + 3;
             for i in 0..self.layout.len() {
+                let (point, k) = (i / per_point, i % per_point);
+                let weight = s.prior_weight
+                    + if rotation.contains(&self.layout.local(k)) {
+                        self.rotation_prior.get(point).copied().unwrap_or(0.0)
+                    } else {
+                        0.0
+                    };
+                if weight <= 0.0 {
+                    continue;
+                }
+                let root = weight.sqrt();
                 let r = root * (x[i] - self.start[i]);
                 ties.residuals.push(r);
                 if with_jacobian {

@@ -21,11 +21,12 @@
 //! winding from being kept.
 
 use crate::error::Result;
-use crate::project::Levels;
+use crate::project::{FitField, Levels};
 use crate::tcf::ControlSet;
 
 use super::{DirectionEnd, FitState, Stage};
 use crate::fit::context::{FitContext, Octave};
+use crate::fit::problem::GeometricProblem;
 use crate::fit::summary::{NOT_KEPT, StageSummary};
 
 /// Share of the cost a later start's end must save to be kept over an earlier one's (here
@@ -37,6 +38,43 @@ pub const SECOND_START_GAIN: f64 = 0.05;
 /// (`scripts/fit_scaling.py`), 1 000 gave median axis errors of 0.04° / 0.36° / 3.6°
 /// against 0.05° / 1.30° / 10.4° without it; 100 gave 0.55° at 1 000 points.
 pub const STIFF_SMOOTHNESS: f64 = 1000.0;
+
+/// Weight per squared radian of the prior that holds each rotation angle near its start
+/// in every run of this stage (added to the project's `prior_weight`): a start's angles are
+/// trusted to about 1/√10 rad, 18°, where the strokes do not say otherwise. The strokes see
+/// a point's vein trace across the surface but barely its dip into it, the angle between
+/// the vein normal and the surface, which changes only how far apart the veins lie (the
+/// crests and the pixels see it). With nothing to hold the dips, at hundreds of points the
+/// runs crept along them to the iteration cap, and a solver that followed them faster left
+/// 2 000 points' dips a median 29.5° off, where no later stage brought them back. On
+/// `scripts/fit_scaling.py`'s spheres it took the median axis error from 0.35° to 0.29° at
+/// 1 000 points and from 3.8° to 0.83° at 2 000, where every run of the stage now ends on
+/// the cost tolerance.
+pub const ROTATION_PRIOR_WEIGHT: f64 = 10.0;
+
+/// The problem of one run: the directions and free levels at `octaves` from `start`, the
+/// rotations of the points the strokes see held by [`ROTATION_PRIOR_WEIGHT`]. Points no
+/// stroke sees keep their start without it (the solver holds what no residual sees), and
+/// a point coincident with another is held through the tie to it, for two anchors a
+/// little apart would pull the pair apart.
+fn directions_problem<'f>(
+    fit: &'f FitContext<'_>,
+    fields: &[FitField],
+    start: &ControlSet,
+    seen: &[bool],
+    octaves: u32,
+) -> GeometricProblem<'f> {
+    let mut problem = fit.problem(fields, start, Some(Levels::Free), octaves);
+    let mut weights: Vec<f64> = seen
+        .iter()
+        .map(|&seen| if seen { ROTATION_PRIOR_WEIGHT } else { 0.0 })
+        .collect();
+    for &(_, follower) in &problem.ties {
+        weights[follower] = 0.0;
+    }
+    problem.rotation_prior = weights;
+    problem
+}
 
 /// The directions stage at one level of the turbulence schedule (the first).
 pub struct Directions {
@@ -87,7 +125,7 @@ impl Stage for Directions {
                 stiff,
             } = start;
             if stiff {
-                let mut problem = fit.problem(&fields, &start, Some(Levels::Free), octaves);
+                let mut problem = directions_problem(fit, &fields, &start, &state.seen, octaves);
                 problem.settings.smoothness_weight = STIFF_SMOOTHNESS * smoothness;
                 let label = format!("{name} at {STIFF_SMOOTHNESS}× the smoothness");
                 let (x, mut summary) = fit.solve(&label, &problem)?;
@@ -98,7 +136,7 @@ impl Stage for Directions {
                     break;
                 }
             }
-            let problem = fit.problem(&fields, &start, Some(Levels::Free), octaves);
+            let problem = directions_problem(fit, &fields, &start, &state.seen, octaves);
             let (x, summary) = fit.solve(&label, &problem)?;
             // With no stroke on the object only the photographs' field determined anything.
             let better = match runs.get(kept) {
