@@ -47,7 +47,7 @@ pub const STIFF_SMOOTHNESS: f64 = 1000.0;
 /// crests and the pixels see it). With nothing to hold the dips, at hundreds of points the
 /// runs crept along them to the iteration cap, and a solver that followed them faster left
 /// 2 000 points' dips a median 29.5° off, where no later stage brought them back. On
-/// `scripts/fit_scaling.py`'s spheres it took the median axis error from 0.35° to 0.29° at
+/// `scripts/fit_scaling.py`'s spheres it took the median axis error from 0.35° to 0.28° at
 /// 1 000 points and from 3.8° to 0.83° at 2 000, where every run of the stage now ends on
 /// the cost tolerance.
 pub const ROTATION_PRIOR_WEIGHT: f64 = 10.0;
