@@ -3,7 +3,9 @@
 //! out), which do not depend on the scale along the vein normal nor on the offset: a start
 //! that knows neither can still turn the veins right.
 //!
-//! Runs from the start, from the second start and from the photographs' field; a later run's end is kept if its cost is clearly lower
+//! Runs from the start, from the second start and from the photographs' field, each run's
+//! rotations held near its start ([`ROTATION_PRIOR_WEIGHT`]); a later run's end is kept if
+//! its cost (the project's, without that prior) is clearly lower
 //! than the one kept so far (the field's always where no stroke lies on the object), and
 //! every end is left for the periods stage to price again on the crests. The directions' cost has minima far from the truth, and either start may
 //! lie in one; where the directions cannot tell the axes apart, as on a flat face, the
@@ -26,6 +28,7 @@ use crate::tcf::ControlSet;
 
 use super::{DirectionEnd, FitState, Stage};
 use crate::fit::context::{FitContext, Octave};
+use crate::fit::lm::NormalEquations;
 use crate::fit::problem::GeometricProblem;
 use crate::fit::summary::{NOT_KEPT, StageSummary};
 
@@ -70,7 +73,9 @@ fn directions_problem<'f>(
         .map(|&seen| if seen { ROTATION_PRIOR_WEIGHT } else { 0.0 })
         .collect();
     for &(_, follower) in &problem.ties {
-        weights[follower] = 0.0;
+        if let Some(weight) = weights.get_mut(follower) {
+            *weight = 0.0;
+        }
     }
     problem.rotation_prior = weights;
     problem
@@ -109,9 +114,9 @@ impl Stage for Directions {
             });
         }
         let mut kept = 0;
-        // The runs' summaries with their ends; the stiff run's own summary, with the index
-        // of the run it precedes, is never kept.
-        let mut runs: Vec<(StageSummary, ControlSet, bool)> = Vec::new();
+        // The runs with their ends; the stiff run's own summary, with the index of the run
+        // it precedes, is never kept.
+        let mut runs: Vec<Run> = Vec::new();
         let mut stiff_run: Option<(usize, StageSummary)> = None;
         for (i, start) in starts.into_iter().enumerate() {
             if i > 0 && fit.control.interrupted() {
@@ -136,21 +141,36 @@ impl Stage for Directions {
                     break;
                 }
             }
-            let problem = directions_problem(fit, &fields, &start, &state.seen, octaves);
+            let mut problem = directions_problem(fit, &fields, &start, &state.seen, octaves);
             let (x, summary) = fit.solve(&label, &problem)?;
+            // The ends compete on the project's own cost: each run's prior holds it near a
+            // start of its own.
+            problem.rotation_prior.clear();
+            let cost = NormalEquations::cost(&problem, &x).unwrap_or(f64::INFINITY);
             // With no stroke on the object only the photographs' field determined anything.
             let better = match runs.get(kept) {
                 None => true,
                 Some(_) if fit.observations.directions.is_empty() => field_own,
-                Some((best, ..)) => summary.end_cost < (1.0 - SECOND_START_GAIN) * best.end_cost,
+                Some(best) => cost < (1.0 - SECOND_START_GAIN) * best.cost,
             };
             if better {
                 kept = runs.len();
             }
-            runs.push((summary, problem.set_at(&x), field_scales));
+            runs.push(Run {
+                summary,
+                end: problem.set_at(&x),
+                field_scales,
+                cost,
+            });
         }
         state.direction_ends.clear();
-        for (i, (mut summary, end, field_scales)) in runs.into_iter().enumerate() {
+        for (i, run) in runs.into_iter().enumerate() {
+            let Run {
+                mut summary,
+                end,
+                field_scales,
+                ..
+            } = run;
             if let Some((_, summary)) = stiff_run.take_if(|(before, _)| *before == i) {
                 state.log.push(summary);
             }
@@ -174,6 +194,18 @@ impl Stage for Directions {
         state.free = fields;
         Ok(state)
     }
+}
+
+/// Where one run of the directions stage ended.
+struct Run {
+    /// Its summary.
+    summary: StageSummary,
+    /// The set at its end.
+    end: ControlSet,
+    /// Whether its scales are the photographs' field's.
+    field_scales: bool,
+    /// The project's cost at its end, without the stage's rotation prior.
+    cost: f64,
 }
 
 /// One start of the directions stage.
