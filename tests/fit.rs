@@ -32,6 +32,20 @@ fn truth_and_samples(data: &Path) -> (tcf::tcf::ControlSet, Observations) {
     (truth, obs)
 }
 
+/// The `SINE` sphere simulated with 0.3 px of jitter: its truth and stroke samples.
+fn sine_sphere_samples() -> (tcf::tcf::ControlSet, Observations) {
+    let dir = tempfile::tempdir().unwrap();
+    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
+    let data = dir.path().join("data");
+    simulate(dir.path(), &data);
+    truth_and_samples(&data)
+}
+
+/// The cost of `problem` at `x`.
+fn cost(problem: &GeometricProblem, x: &nalgebra::DVector<f64>) -> f64 {
+    tcf::fit::lm::NormalEquations::cost(problem, x).unwrap()
+}
+
 /// The sine problem of `layout` on `obs` from `base`, plain least squares.
 fn sine_problem<'a>(
     obs: &'a Observations,
@@ -77,14 +91,7 @@ fn sine_problem<'a>(
 /// the cost's.
 #[test]
 fn the_rotation_prior_holds_the_angles_alone() {
-    fn cost(problem: &GeometricProblem, x: &nalgebra::DVector<f64>) -> f64 {
-        tcf::fit::lm::NormalEquations::cost(problem, x).unwrap()
-    }
-    let dir = tempfile::tempdir().unwrap();
-    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
-    let data = dir.path().join("data");
-    simulate(dir.path(), &data);
-    let (truth, obs) = truth_and_samples(&data);
+    let (truth, obs) = sine_sphere_samples();
     let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
     let per_point = layout.per_point();
     let mut problem = sine_problem(&obs, layout, truth, true, Some(Levels::Free));
@@ -357,11 +364,7 @@ fn the_scales_along_the_veins_of_turbulent_marble_follow_the_scale_across_them()
     // Marble's noise is as coarse along its veins as the scales there say, so the one
     // scale parameter of a planar texture moves all three, in the start's ratio; the
     // Jacobian carries the noise's share of all three.
-    let dir = tempfile::tempdir().unwrap();
-    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
-    let data = dir.path().join("data");
-    simulate(dir.path(), &data);
-    let (truth, obs) = truth_and_samples(&data);
+    let (truth, obs) = sine_sphere_samples();
     let mut base = truth.clone();
     for (j, p) in base.control_points.iter_mut().enumerate() {
         p.texture = tcf::texture::TextureKind::Marble;
@@ -507,18 +510,11 @@ fn the_k_nearest_with_their_far_field_fit_as_closely_as_every_weight() {
 
 #[test]
 fn the_cost_around_a_control_point_moves_as_the_whole_cost_does() {
-    let dir = tempfile::tempdir().unwrap();
-    sphere_scene(dir.path(), SINE, r#"{"annotations": {"jitter_px": 0.3}}"#);
-    let data = dir.path().join("data");
-    simulate(dir.path(), &data);
-    let (truth, obs) = truth_and_samples(&data);
+    let (truth, obs) = sine_sphere_samples();
     let layout = Layout::new(&[FitField::Rotation, FitField::Scale], 3);
     let mut problem = sine_problem(&obs, layout, truth.clone(), true, Some(Levels::Free));
     problem.settings.smoothness_weight = 1.0;
     problem.neighbours = vec![(0, 1), (1, 2)];
-    let cost = |p: &GeometricProblem, x: &nalgebra::DVector<f64>| {
-        tcf::fit::lm::NormalEquations::cost(p, x).unwrap()
-    };
     let x0 = problem.layout.pack(&truth);
     let whole = cost(&problem, &x0);
     // Every stroke: the same cost.
