@@ -132,6 +132,12 @@ struct RunScratch {
     target_starts: Vec<usize>,
     /// The group's local `JᵀJ`.
     local_h: Vec<f64>,
+    /// A run's rows for [`BlockSparse::add_pairs`], each point's parameters padded to a
+    /// whole vector.
+    padded: Vec<f64>,
+    /// The sums of each pair of a run's points, as [`crate::tcf::simd::point_pair_sums`]
+    /// leaves them.
+    pair_sums: Vec<f64>,
 }
 
 /// What the factorisations of one pattern share: its lower triangle as a compressed
@@ -391,14 +397,14 @@ impl BlockSparse {
         let width = columns.len();
         let entries: usize = jacobians.clone().map(|j| j.len()).sum();
         if !block_slots.is_empty() && entries <= PAIRWISE_ROWS * width {
-            let (v, c, b) = (&mut *values, columns, block_slots);
+            let (v, s, c, b) = (&mut *values, &mut *scratch, columns, block_slots);
             match self.size {
-                1 => return self.add_pairs::<1>(v, jacobians, c, b),
-                2 => return self.add_pairs::<2>(v, jacobians, c, b),
-                3 => return self.add_pairs::<3>(v, jacobians, c, b),
-                4 => return self.add_pairs::<4>(v, jacobians, c, b),
-                5 => return self.add_pairs::<5>(v, jacobians, c, b),
-                6 => return self.add_pairs::<6>(v, jacobians, c, b),
+                1 => return self.add_pairs::<1, 2>(v, s, jacobians, c, b),
+                2 => return self.add_pairs::<2, 2>(v, s, jacobians, c, b),
+                3 => return self.add_pairs::<3, 4>(v, s, jacobians, c, b),
+                4 => return self.add_pairs::<4, 4>(v, s, jacobians, c, b),
+                5 => return self.add_pairs::<5, 8>(v, s, jacobians, c, b),
+                6 => return self.add_pairs::<6, 8>(v, s, jacobians, c, b),
                 _ => {}
             }
         }
@@ -417,37 +423,43 @@ impl BlockSparse {
 
     /// Adds `Σ rowᵀ row` over the rows of the run's Jacobians `jacobians` (row-major over
     /// `columns`, whole points of `S` parameters each, [`whole_points`]) into the blocks
-    /// `block_slots` of each pair of its points: per pair, its `S × S` sums of products
-    /// over the rows, then into the block. As in
-    /// [`crate::tcf::simd::add_upper_outer_product`], the products of an entry that is zero
-    /// with the entries after it are skipped.
-    fn add_pairs<'g, const S: usize>(
+    /// `block_slots` of each pair of its points: the rows copied with each point's
+    /// parameters in a vector of `W ≥ S` lanes (zero past `S`), per pair its `S × S` sums
+    /// of products over the rows ([`crate::tcf::simd::point_pair_sums`]), then into the
+    /// block. As in [`crate::tcf::simd::add_upper_outer_product`], the products of an
+    /// entry that is zero with the entries after it are skipped.
+    fn add_pairs<'g, const S: usize, const W: usize>(
         &self,
         values: &mut [f64],
-        jacobians: impl Iterator<Item = &'g [f64]> + Clone,
+        scratch: &mut RunScratch,
+        jacobians: impl Iterator<Item = &'g [f64]>,
         columns: &[usize],
         block_slots: &[u32],
     ) {
         let width = columns.len();
+        let points = width / S;
         let point = |e: usize| columns[e * S] / S;
-        for ((pa, pb), &slot) in point_pairs(width / S).zip(block_slots) {
-            // Entry (ka, kb) sums row[a] row[b] for the lower local index a; on the
-            // diagonal block that is (min, max).
-            let mut sums = [[0.0; S]; S];
-            for row in jacobians.clone().flat_map(|j| j.chunks_exact(width)) {
-                let a = &row[pa * S..(pa + 1) * S];
-                let b = &row[pb * S..(pb + 1) * S];
-                for (sum, &x) in sums.iter_mut().zip(a) {
-                    if x == 0.0 {
-                        continue;
-                    }
-                    for (s, &y) in sum.iter_mut().zip(b) {
-                        *s += x * y;
-                    }
-                }
+        let padded = &mut scratch.padded;
+        padded.clear();
+        for row in jacobians.flat_map(|j| j.chunks_exact(width)) {
+            for x in row.chunks_exact(S) {
+                padded.extend_from_slice(x);
+                padded.extend_from_slice(&[0.0; W][S..]);
             }
+        }
+        let sums = &mut scratch.pair_sums;
+        sums.clear();
+        sums.resize(block_slots.len() * S * W, 0.0);
+        let sums = sums.as_chunks_mut::<W>().0;
+        crate::tcf::simd::point_pair_sums::<S, W>(padded.as_chunks::<W>().0, points, sums);
+        for (((pa, pb), &slot), sums) in point_pairs(points)
+            .zip(block_slots)
+            .zip(sums.chunks_exact(S))
+        {
             let slot = slot as usize;
             let block = &mut values[slot * S * S..(slot + 1) * S * S];
+            // Entry (ka, kb) sums row[a] row[b] for the lower local index a; on the
+            // diagonal block that is (min, max).
             add_to_block(block, S, point(pa) > point(pb), |ka, kb| {
                 if pa == pb {
                     sums[ka.min(kb)][ka.max(kb)]
@@ -492,6 +504,7 @@ impl BlockSparse {
             targets,
             target_starts,
             local_h,
+            ..
         } = scratch;
         slots.clear();
         for &a in &points {
@@ -864,7 +877,7 @@ mod tests {
         // the sum over the rows in order of row[a] row[b] (a the lower local index, its
         // zero rows skipped).
         let mut next = uniform(7);
-        for size in [1, 3, 6, 7] {
+        for size in 1..=7 {
             for rows in [2, PAIRWISE_ROWS, PAIRWISE_ROWS + 1, 40] {
                 let points = [4usize, 1, 3];
                 let columns: Vec<usize> = points

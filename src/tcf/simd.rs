@@ -270,6 +270,47 @@ pub fn add_upper_outer_product(h: &mut [f64], g: &[f64]) {
     }
 }
 
+/// For each pair `(a, b)`, `a ≤ b`, of a run's `points` (in the order `(0, 0), (0, 1), …,
+/// (0, points − 1), (1, 1), …`), the sums `Σ_r x_r[a][ka] · x_r[b]` for `ka < S`, lane by
+/// lane, over the rows `rows` (each `points` vectors of `W` lanes in turn: one point's `S`
+/// parameters of a Jacobian row, the lanes past `S` zero), the rows in order and those
+/// where `x_r[a][ka]` is zero skipped: pair `k`'s sums are `sums[k·S + ka]`. The sums of
+/// a run's `JᵀJ` block by block; every lane adds one product at a time, so every version
+/// gives the same bits.
+///
+/// # Panics
+/// If `sums` is shorter than `S` per pair, or `rows` is not whole rows of `points`.
+#[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+pub fn point_pair_sums<const S: usize, const W: usize>(
+    rows: &[[f64; W]],
+    points: usize,
+    sums: &mut [[f64; W]],
+) {
+    assert!(
+        points > 0 && rows.len().is_multiple_of(points),
+        "whole rows"
+    );
+    let mut pair = 0;
+    for a in 0..points {
+        for b in a..points {
+            let mut acc = [[0.0; W]; S];
+            for row in rows.chunks_exact(points) {
+                let (x, y) = (&row[a], &row[b]);
+                for (acc, &x) in acc.iter_mut().zip(x) {
+                    if x == 0.0 {
+                        continue;
+                    }
+                    for (s, &y) in acc.iter_mut().zip(y) {
+                        *s += x * y;
+                    }
+                }
+            }
+            sums[pair * S..(pair + 1) * S].copy_from_slice(&acc);
+            pair += 1;
+        }
+    }
+}
+
 /// `values[i] *= factor`.
 #[multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 pub fn scale(values: &mut [f64], factor: f64) {
