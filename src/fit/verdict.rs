@@ -84,10 +84,38 @@ pub struct RegionColour {
 }
 
 impl RegionColour {
-    /// Whether the region is judged: enough pixels, and enough colour variation that its
-    /// share explained is not the noise's.
+    /// Whether the region is judged by its share explained: enough pixels, and enough
+    /// colour variation that the share is not the noise's.
     pub fn judged(&self) -> bool {
         self.pixels >= MIN_REGION_PIXELS && self.relative_variance >= MIN_REGION_VARIANCE
+    }
+
+    /// The residual colour variance per pixel over the whole object's colour variance per
+    /// pixel: `(1 − variance_explained) · relative_variance`.
+    pub fn residual_share(&self) -> f64 {
+        (1.0 - self.variance_explained) * self.relative_variance
+    }
+
+    /// Whether the fitted texture does not explain the region's photographs: judged and
+    /// explaining less than [`MIN_COLOUR_VARIANCE_EXPLAINED`] of its variation, or with
+    /// enough pixels and a residual above [`MAX_REGION_RESIDUAL`] of the whole object's
+    /// variation, however little the region itself varies.
+    pub fn fails(&self) -> bool {
+        self.fails_its_share() || self.fails_the_whole()
+    }
+
+    /// Judged, and explaining less than [`MIN_COLOUR_VARIANCE_EXPLAINED`] of the region's
+    /// own variation (or its share not a number).
+    fn fails_its_share(&self) -> bool {
+        self.judged()
+            && (self.variance_explained.is_nan()
+                || self.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED)
+    }
+
+    /// Enough pixels, and a residual above [`MAX_REGION_RESIDUAL`] of the whole object's
+    /// variation per pixel.
+    fn fails_the_whole(&self) -> bool {
+        self.pixels >= MIN_REGION_PIXELS && self.residual_share() > MAX_REGION_RESIDUAL
     }
 }
 
@@ -101,8 +129,18 @@ fn one() -> usize {
 pub const MIN_REGION_PIXELS: usize = 200;
 
 /// Colour variance per pixel, as a share of the whole object's, a region needs to be
-/// judged on its own.
+/// judged by its own share explained.
 pub const MIN_REGION_VARIANCE: f64 = 0.25;
+
+/// Residual colour variance per pixel a region with enough pixels may leave, as a share of
+/// the whole object's colour variance per pixel, however little the region varies itself.
+/// A correct fit leaves the noise and what the model lacks, about 1 − the whole's share
+/// explained on average; a plain region (a vein plane nearly along the surface leaves wide
+/// bands) whose fitted veins are wrong leaves as much as the whole object varies. On
+/// `scripts/fit_scaling.py`'s 1 000-point sphere, 12 of the 32 points more than 20° off
+/// lay in regions varying 5–17 % as much as the whole, their residuals 35–118 % of the
+/// whole's variation; no point within 1° of the truth left more than 50 %.
+pub const MAX_REGION_RESIDUAL: f64 = 0.5;
 
 /// `summary.json` → `verdict`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -200,15 +238,7 @@ pub fn judge(
         } else {
             // Explained on the whole, yet not around some point: one wrong point among
             // right ones (a wrong tilt on one face of a slab).
-            let failed: Vec<&RegionColour> = c
-                .regions
-                .iter()
-                .filter(|r| {
-                    r.judged()
-                        && (r.variance_explained.is_nan()
-                            || r.variance_explained < MIN_COLOUR_VARIANCE_EXPLAINED)
-                })
-                .collect();
+            let failed: Vec<&RegionColour> = c.regions.iter().filter(|r| r.fails()).collect();
             if failed.len() <= NAMED_REGIONS_APART {
                 for r in &failed {
                     let around = match r.points {
@@ -220,14 +250,27 @@ pub fn judge(
                             n - 1
                         ),
                     };
-                    reasons.push(format!(
-                        "around {around} the fitted texture explains {:.0} % of the \
-                         photographs' colour variance (at least {:.0} % expected; {:.0} % over \
-                         the whole object): its veins there do not lie on the photographs' veins",
-                        100.0 * r.variance_explained,
-                        100.0 * MIN_COLOUR_VARIANCE_EXPLAINED,
-                        100.0 * c.variance_explained
-                    ));
+                    reasons.push(if r.fails_its_share() {
+                        format!(
+                            "around {around} the fitted texture explains {:.0} % of the \
+                             photographs' colour variance (at least {:.0} % expected; {:.0} % \
+                             over the whole object): its veins there do not lie on the \
+                             photographs' veins",
+                            100.0 * r.variance_explained,
+                            100.0 * MIN_COLOUR_VARIANCE_EXPLAINED,
+                            100.0 * c.variance_explained
+                        )
+                    } else {
+                        format!(
+                            "around {around} the photographs vary {:.0} % as much as over the \
+                             whole object, and the fitted texture leaves a residual of {:.0} % \
+                             of the whole object's colour variance (at most {:.0} % expected): \
+                             its veins there do not lie on the photographs' veins",
+                            100.0 * r.relative_variance,
+                            100.0 * r.residual_share(),
+                            100.0 * MAX_REGION_RESIDUAL
+                        )
+                    });
                 }
             } else {
                 let listed: Vec<String> = failed
@@ -238,12 +281,14 @@ pub fn judge(
                 reasons.push(format!(
                     "around {} of {} control points ({}, …; all in verdict.control_points) the \
                      fitted texture explains less than {:.0} % of the photographs' colour \
-                     variance ({:.0} % over the whole object): their veins do not lie on the \
+                     variance, or leaves a residual above {:.0} % of the whole object's ({:.0} % \
+                     explained over the whole object): their veins do not lie on the \
                      photographs' veins",
                     failed.len(),
                     c.regions.len(),
                     listed.join(", "),
                     100.0 * MIN_COLOUR_VARIANCE_EXPLAINED,
+                    100.0 * MAX_REGION_RESIDUAL,
                     100.0 * c.variance_explained
                 ));
             }
@@ -456,6 +501,36 @@ mod tests {
         let v = on_colours(0.8, regions);
         assert_eq!(v.reasons.len(), 5, "{:?}", v.reasons);
         assert!(v.reasons[0].contains("around control point 0 and its 2 nearest"));
+    }
+
+    #[test]
+    fn a_plain_region_whose_residual_is_as_large_as_the_whole_varies_is_named() {
+        // Around point 1 the photographs vary a tenth as much as the whole object, and the
+        // fitted texture leaves a residual of the whole's variation: wide bands where it
+        // draws veins across them.
+        let plain = |variance_explained: f64| RegionColour {
+            relative_variance: 0.1,
+            ..region(1, variance_explained)
+        };
+        let v = on_colours(0.9, vec![region(0, 0.95), plain(-9.0), region(2, 0.9)]);
+        assert!(!v.explained);
+        assert_eq!(v.control_points, [1]);
+        assert_eq!(v.reasons.len(), 1, "{:?}", v.reasons);
+        assert!(
+            v.reasons[0].contains("around control point 1 the photographs vary 10 %")
+                && v.reasons[0].contains("residual of 100 %"),
+            "{}",
+            v.reasons[0]
+        );
+        // Half the whole's variation is allowed, and a residual of a few pixels is not
+        // judged at all.
+        let v = on_colours(0.9, vec![region(0, 0.95), plain(-4.0), region(2, 0.9)]);
+        assert!(v.explained, "{:?}", v.reasons);
+        let few = RegionColour {
+            pixels: MIN_REGION_PIXELS - 1,
+            ..plain(-20.0)
+        };
+        assert!(!few.fails() && plain(-4.01).fails() && !plain(f64::NAN).fails());
     }
 
     #[test]
