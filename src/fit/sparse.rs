@@ -570,6 +570,24 @@ impl BlockSparse {
         (self.starts.len() - 1) * self.size
     }
 
+    /// The whole matrix, dense (zero outside the stored blocks).
+    pub fn to_dense(&self) -> nalgebra::DMatrix<f64> {
+        let (size, s2) = (self.size, self.size * self.size);
+        let mut dense = nalgebra::DMatrix::zeros(self.len(), self.len());
+        for i in 0..self.starts.len() - 1 {
+            for k in self.starts[i]..self.starts[i + 1] {
+                let j = self.neighbours[k] as usize;
+                let block = &self.values[k * s2..(k + 1) * s2];
+                for (a, row) in block.chunks_exact(size).enumerate() {
+                    for (b, &v) in row.iter().enumerate() {
+                        dense[(i * size + a, j * size + b)] = v;
+                    }
+                }
+            }
+        }
+        dense
+    }
+
     /// Whether the matrix has no parameters.
     pub fn is_empty(&self) -> bool {
         self.len() == 0

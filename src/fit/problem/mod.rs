@@ -446,8 +446,11 @@ fn ordered_sum(
 }
 
 /// Above this many parameters the normal matrix is formed block-sparse
-/// ([`BlockSparse`]) and steps come from its sparse Cholesky factorisation.
-pub const DENSE_PARAMETERS: usize = 1500;
+/// ([`BlockSparse`]) and steps come from its sparse Cholesky factorisation. On
+/// `scripts/fit_scaling.py`'s spheres (three rotation angles a point) the sparse path took
+/// the fit of 30 points from 3.9 s to 3.4 s, of 100 from 9.0 s to 6.1 s and of 300 from
+/// 44 s to 19.5 s, to the same errors; the bundled drum's 16 stay dense.
+pub const DENSE_PARAMETERS: usize = 64;
 
 #[cfg(test)]
 mod tests {

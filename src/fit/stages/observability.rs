@@ -2,12 +2,12 @@
 //! standard deviations, from the normal equations of the problem that settles the
 //! geometry (the strokes, and the pixels where the pixel stage ran) at the fitted set.
 //!
-//! Dense problems: from the column-scaled `JᵀJ`, eigenvalues below 1e-9 of the largest
-//! are the unseen directions, and a parameter mostly in them (or in no residual) is
-//! unobservable; the covariance is `σ² (JᵀJ)⁺` on the seen subspace. Block-sparse ones
-//! (above [`crate::fit::problem::DENSE_PARAMETERS`]): the diagonal of the inverse from
-//! the sparse factor. Unobservable parameters stay at their start (the solver held them)
-//! and get `null` uncertainty. The same analysis at the truth, where a dataset has one,
+//! Problems of at most [`EIGEN_PARAMETERS`] parameters: from the column-scaled `JᵀJ`,
+//! eigenvalues below 1e-9 of the largest are the unseen directions, and a parameter mostly
+//! in them (or in no residual) is unobservable; the covariance is `σ² (JᵀJ)⁺` on the seen
+//! subspace. Larger ones: the diagonal of the inverse from the sparse factor. Unobservable
+//! parameters stay at their start (the solver held them) and get `null` uncertainty. The
+//! same analysis at the truth, where a dataset has one,
 //! gives the Cramér–Rao bound the fit's errors are measured in ([`against_truth`]).
 //!
 //! It comes after every geometric stage, since it describes their end, and before the
@@ -27,6 +27,12 @@ use crate::fit::lm::{Curvature, HOLD_BELOW, NormalEquations};
 use crate::fit::problem::{self, GeometricProblem};
 use crate::fit::sparse::BlockSparse;
 use crate::fit::summary::{AgainstTruth, ParameterError, Spread, Unobservable};
+
+/// Up to this many parameters the observability comes from the eigenvalues of the whole
+/// `JᵀJ` (dense, or the block-sparse one made dense), which finds unseen combinations of
+/// parameters as well as unseen parameters; above it, from the sparse factor's diagonal of
+/// the inverse.
+pub const EIGEN_PARAMETERS: usize = 1500;
 
 /// Observability and uncertainty of the geometric parameters at the fitted set.
 pub struct Observability;
@@ -271,6 +277,10 @@ fn observability_at(
         Ok(lin) => match &lin.hessian {
             Curvature::Dense(h) => {
                 let (observable, deviation) = observability(h, lin.residuals, lin.cost);
+                (observable, deviation, "covariance")
+            }
+            Curvature::Sparse(h) if h.len() <= EIGEN_PARAMETERS => {
+                let (observable, deviation) = observability(&h.to_dense(), lin.residuals, lin.cost);
                 (observable, deviation, "covariance")
             }
             Curvature::Sparse(h) => sparse_observability(h, lin.residuals, lin.cost),
