@@ -135,8 +135,8 @@ pub const MIN_REGION_VARIANCE: f64 = 0.25;
 /// Residual colour variance per pixel a region with enough pixels may leave, as a share of
 /// the whole object's colour variance per pixel, however little the region varies itself.
 /// A correct fit leaves the noise and what the model lacks, about 1 − the whole's share
-/// explained on average; a plain region (a vein plane nearly along the surface leaves wide
-/// bands) whose fitted veins are wrong leaves as much as the whole object varies. On
+/// explained on average; a plain region whose fitted veins are wrong can leave as much as
+/// the whole object varies. On
 /// `scripts/fit_scaling.py`'s 1 000-point sphere, 11 of the 32 points more than 20° off
 /// lay in regions varying 5–17 % as much as the whole, too little to be judged by their
 /// share; 9 of them left residuals of 54–118 % of the whole's variation, and no point
