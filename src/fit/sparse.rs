@@ -938,6 +938,28 @@ mod tests {
     }
 
     #[test]
+    fn the_dense_matrix_is_the_blocks_in_place() {
+        // Point 7 is seen by nothing: its rows and columns are zero.
+        let (groups, j) = groups();
+        let sparse = BlockSparse::normal_matrix(&views(&groups), 8, 3);
+        let dense = sparse.to_dense();
+        let mut expected = DMatrix::zeros(24, 24);
+        expected
+            .view_mut((0, 0), (21, 21))
+            .copy_from(&(j.transpose() * &j));
+        assert_eq!(dense.shape(), (24, 24));
+        for (a, b) in dense.iter().zip(expected.iter()) {
+            assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()), "{a} against {b}");
+        }
+        for c in 0..24 {
+            let mut e = vec![0.0; 24];
+            e[c] = 1.0;
+            let column: Vec<f64> = dense.column(c).iter().copied().collect();
+            assert_eq!(sparse.apply(&e), column, "column {c}");
+        }
+    }
+
+    #[test]
     fn damped_steps_match_the_dense_solve_and_hold_what_they_are_told() {
         let (groups, j) = groups();
         let views = views(&groups);
