@@ -507,8 +507,7 @@ mod tests {
     #[test]
     fn a_plain_region_whose_residual_is_as_large_as_the_whole_varies_is_named() {
         // Around point 1 the photographs vary a tenth as much as the whole object, and the
-        // fitted texture leaves a residual of the whole's variation: wide bands where it
-        // draws veins across them.
+        // fitted texture leaves a residual as large as the whole's variation.
         let plain = |variance_explained: f64| RegionColour {
             relative_variance: 0.1,
             ..region(1, variance_explained)

@@ -273,18 +273,18 @@ fn observability_at(
     problem: &GeometricProblem,
     x: &DVector<f64>,
 ) -> (Vec<bool>, Vec<Option<f64>>, &'static str) {
-    match NormalEquations::linearise(problem, x) {
-        Ok(lin) => match &lin.hessian {
-            Curvature::Dense(h) => {
-                let (observable, deviation) = observability(h, lin.residuals, lin.cost);
-                (observable, deviation, "covariance")
-            }
-            Curvature::Sparse(h) if h.len() <= EIGEN_PARAMETERS => {
-                let (observable, deviation) = observability(&h.to_dense(), lin.residuals, lin.cost);
-                (observable, deviation, "covariance")
-            }
-            Curvature::Sparse(h) => sparse_observability(h, lin.residuals, lin.cost),
-        },
-        Err(_) => (vec![false; x.len()], vec![None; x.len()], "covariance"),
-    }
+    let Ok(lin) = NormalEquations::linearise(problem, x) else {
+        return (vec![false; x.len()], vec![None; x.len()], "covariance");
+    };
+    let made_dense;
+    let h = match &lin.hessian {
+        Curvature::Dense(h) => h,
+        Curvature::Sparse(h) if h.len() <= EIGEN_PARAMETERS => {
+            made_dense = h.to_dense();
+            &made_dense
+        }
+        Curvature::Sparse(h) => return sparse_observability(h, lin.residuals, lin.cost),
+    };
+    let (observable, deviation) = observability(h, lin.residuals, lin.cost);
+    (observable, deviation, "covariance")
 }
