@@ -12,8 +12,9 @@ each series' log-log exponent by least squares and writes, into OUT:
 Usage: scripts/fit_scaling.py [--points 10,30,100,300,1000,2000]
                               [--strokes 60,300,1000,3000,10000] [--out docs/study]
 
-An empty list skips its study. Run it on an otherwise idle machine: about 35 minutes on
-two cores, most of it the two largest point counts and the 10 000 strokes counted apart. Standard library only, besides the release build of tcf.
+An empty list skips its study. Run it on an otherwise idle machine: about 13 minutes on
+two cores, most of it the two largest point counts and the 10 000 strokes counted apart.
+Standard library only, besides the release build of tcf.
 """
 import argparse
 import csv

@@ -17,8 +17,9 @@ list of K (0: every control point's weight, exactly), each fitted with every var
 the same dataset, --strokes the most strokes per photograph, and --colour-budget sets
 solver.max_colour_samples (0: every 4th pixel whatever the photographs' size; without it,
 tcf's default). With --mesh the sphere becomes that OBJ (a real scan, say), its points
-spread over its vertices, the rotations and cameras scaled to its bounding sphere. Takes about 5 minutes per variant at 1000 points on two cores (the pixel
-stage is most of it). Standard library only, besides the release build of tcf.
+spread over its vertices, the rotations and cameras scaled to its bounding sphere. At 1000
+points on two cores, simulating the photographs takes under a minute and each variant's fit
+about a minute more. Standard library only, besides the release build of tcf.
 """
 import argparse
 import json
