@@ -87,7 +87,12 @@ impl RegionColour {
     /// Whether the region is judged by its share explained: enough pixels, and enough
     /// colour variation that the share is not the noise's.
     pub fn judged(&self) -> bool {
-        self.pixels >= MIN_REGION_PIXELS && self.relative_variance >= MIN_REGION_VARIANCE
+        self.enough_pixels() && self.relative_variance >= MIN_REGION_VARIANCE
+    }
+
+    /// Whether the region has the [`MIN_REGION_PIXELS`] any judgement of it needs.
+    fn enough_pixels(&self) -> bool {
+        self.pixels >= MIN_REGION_PIXELS
     }
 
     /// The residual colour variance per pixel over the whole object's colour variance per
@@ -115,7 +120,7 @@ impl RegionColour {
     /// Enough pixels, and a residual above [`MAX_REGION_RESIDUAL`] of the whole object's
     /// variation per pixel.
     fn fails_the_whole(&self) -> bool {
-        self.pixels >= MIN_REGION_PIXELS && self.residual_share() > MAX_REGION_RESIDUAL
+        self.enough_pixels() && self.residual_share() > MAX_REGION_RESIDUAL
     }
 }
 
